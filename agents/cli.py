@@ -2,9 +2,10 @@
 
 Subcommands:
 
-* ``reproduce``: the paper's Test 1 and Test 2 (``agents.reproduction``).
+* ``reproduce``: the paper's Test 1 and Test 2 (``agents.reproduction``);
+* ``eval``: score controllers on an environment (``agents.evaluation``).
 
-Later issues add ``eval``, ``train`` and ``compare``.
+Later issues add ``train`` and ``compare``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,29 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval(args: argparse.Namespace) -> int:
+    import json
+
+    from agents.evaluation import evaluate, format_table, parse_env_kwargs
+
+    kwargs = parse_env_kwargs(args.env_kwargs)
+    summaries = []
+    for controller in args.controller:
+        summaries.append(
+            evaluate(args.env, controller, args.episodes, args.seed, kwargs, gif_dir=args.gif, progress=not args.quiet)
+        )
+        if summaries[-1].get("interrupted"):
+            break
+    print(f"{args.env}: {summaries[0]['episodes']} episodes from seed {args.seed}")
+    print(format_table(summaries))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        document = summaries[0] if len(summaries) == 1 else summaries
+        args.json.write_text(json.dumps(document, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 130 if summaries[-1].get("interrupted") else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``newtonpf``."""
     parser = argparse.ArgumentParser(prog="newtonpf", description="Newton potential-field control: experiments and benchmarks.")
@@ -42,6 +66,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     reproduce.add_argument("--quiet", action="store_true", help="no progress bar")
     reproduce.set_defaults(handler=_reproduce)
+
+    from agents.evaluation import CONTROLLERS
+
+    evaluation = commands.add_parser(
+        "eval",
+        help="score controllers on an environment",
+        description="Run N episodes per controller (episode i seeded S+i); print a comparison table; "
+        "optionally write JSON and GIFs.",
+    )
+    evaluation.add_argument("--env", required=True, help="a registered id, e.g. NewtonPF/PlanarReach-v0")
+    evaluation.add_argument(
+        "--controller", nargs="+", choices=CONTROLLERS, default=["newton"], help="one or more controllers (default: newton)"
+    )
+    evaluation.add_argument("--episodes", type=int, default=100, help="episodes per controller (default: 100)")
+    evaluation.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
+    evaluation.add_argument("--env-kwargs", nargs="*", default=[], metavar="K=V", help="extra gym.make keyword arguments")
+    evaluation.add_argument("--json", type=Path, help="write the summary (a list for several controllers)")
+    evaluation.add_argument("--gif", type=Path, help="folder for a GIF of each controller's first episode")
+    evaluation.add_argument("--quiet", action="store_true", help="no progress bar")
+    evaluation.set_defaults(handler=_eval)
     return parser
 
 

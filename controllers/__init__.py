@@ -19,7 +19,7 @@ a simulated or a real robot. The pieces, one per module:
 from controllers.chain import SerialChain, planar_arm
 from controllers.controller import Controller, ControlStep, InCollisionError, StepDiagnostics
 from controllers.distance import Proximity, compute_proximity
-from controllers.field import FieldEvaluation, PotentialField, Violation
+from controllers.field import FieldEvaluation, NearestObstacles, PotentialField, Violation
 from controllers.gradient import GradientController
 from controllers.kinematics import ChainPose, compute_point_jacobian, forward_kinematics
 from controllers.momentum import MomentumController
@@ -41,6 +41,7 @@ __all__ = [
     "GradientController",
     "InCollisionError",
     "MomentumController",
+    "NearestObstacles",
     "NewtonController",
     "Obstacle",
     "PlanResult",

@@ -25,20 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.distance import Proximity
-from controllers.shapes import Box, Capsule, Obstacle, Sphere
-
-
-def rotation_from_z(direction: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A rotation matrix whose third column is the unit vector of ``direction``."""
-    length = float(np.linalg.norm(direction))
-    if length == 0.0:
-        return np.eye(3)
-    z = direction / length
-    helper = np.zeros(3)
-    helper[int(np.argmin(np.abs(z)))] = 1.0
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
+from controllers.shapes import Box, Capsule, Obstacle, Sphere, rotation_from_z
 
 
 def make_fcl_object(shape: Capsule | Obstacle) -> fcl.CollisionObject:
@@ -53,11 +40,6 @@ def make_fcl_object(shape: Capsule | Obstacle) -> fcl.CollisionObject:
     if isinstance(shape, Box):
         return fcl.CollisionObject(fcl.Box(*(2.0 * shape.half_extents)), fcl.Transform(shape.rotation, shape.center))
     raise ValueError(f"shape must be a Sphere, Capsule or Box, got {type(shape).__name__}")
-
-
-def set_capsule_pose(obj: fcl.CollisionObject, start: NDArray[np.float64], end: NDArray[np.float64]) -> None:
-    """Move an fcl capsule made by :func:`make_fcl_object` onto the segment ``start``-``end``."""
-    obj.setTransform(fcl.Transform(rotation_from_z(end - start), 0.5 * (start + end)))
 
 
 def query_fcl(first: fcl.CollisionObject, second: fcl.CollisionObject) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:

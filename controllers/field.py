@@ -394,6 +394,43 @@ def obstacle_distances_packed(q, model, kinds):  # type: ignore[no-untyped-def]
     return distances
 
 
+@jit
+def nearest_obstacles_packed(q, model, kinds):  # type: ignore[no-untyped-def]
+    """Per link, the distance to its nearest obstacle and the vector to it (:meth:`PotentialField.compute_nearest_obstacles`)."""
+    n = q.shape[0]
+    (base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point, link_radii,
+     _, _, parameters) = unpack_model(model, n, kinds.shape[0])  # fmt: skip
+    _, _, _, segments, ee = compute_chain_pose(
+        q, base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point
+    )
+    distances = np.full(n, np.inf)
+    offsets = np.zeros((n, 3))
+    for i in range(n):
+        start = (segments[i, 0, 0], segments[i, 0, 1], segments[i, 0, 2])
+        end = (segments[i, 1, 0], segments[i, 1, 1], segments[i, 1, 2])
+        for k in range(kinds.shape[0]):
+            rho, _, _, normal, _ = obstacle_query(kinds, parameters, k, start, end, link_radii[i])
+            if rho < distances[i]:
+                distances[i] = rho
+                for r in range(3):
+                    offsets[i, r] = -rho * normal[r]
+    return distances, offsets, ee
+
+
+class NearestObstacles(NamedTuple):
+    """For every link, its nearest obstacle.
+
+    Attributes:
+        distance: ``(n,)`` signed surface distance :math:`\\min_j \\rho_{(i,j)}` [m]; ``inf`` without obstacles.
+        offset: ``(n, 3)`` vector from the link's closest surface point to the obstacle's [m] (zero without obstacles).
+        ee_position: ``(3,)`` end-effector position [m].
+    """
+
+    distance: NDArray[np.float64]
+    offset: NDArray[np.float64]
+    ee_position: NDArray[np.float64]
+
+
 @dataclass(frozen=True, eq=False)
 class PotentialField:
     """The total potential of a chain reaching for a goal among obstacles.
@@ -504,6 +541,10 @@ class PotentialField:
     def compute_potential(self, q: ArrayLike) -> float:
         """:math:`u^{total}(q)`; ``inf`` inside any forbidden zone."""
         return self.evaluate(q, with_gradient=False).value
+
+    def compute_nearest_obstacles(self, q: ArrayLike) -> NearestObstacles:
+        """Each link's nearest obstacle at ``q`` (one compiled call; what an observation needs)."""
+        return NearestObstacles(*nearest_obstacles_packed(self.chain.check_configuration(q), self._model, self._kinds))
 
     def compute_obstacle_distances(self, q: ArrayLike) -> NDArray[np.float64]:
         """``(n, m)`` signed distance :math:`\\rho` of every link to every obstacle [m]."""

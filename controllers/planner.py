@@ -114,7 +114,7 @@ def plan(
         q_next = q + update.step
         steps.append(update.step)
         path.append(q_next)
-        if radii is not None and find_sweep_entry(field, q, update.step, update.diagnostics.min_clearance, radii) is not None:
+        if radii is not None and find_sweep_entry(field, q, update.step, radii, update.diagnostics.min_clearance) is not None:
             collided = True
             evaluation = field.evaluate(q_next, with_gradient=False)
             collision = evaluation.violation

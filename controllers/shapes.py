@@ -104,6 +104,22 @@ def check_obstacles(obstacles: Any) -> tuple[Obstacle, ...]:
     return items
 
 
+def rotation_from_z(direction: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A rotation matrix whose third column is the unit vector of ``direction`` (identity for a zero vector).
+
+    Capsules and cylinders in fcl, URDF and PyBullet lie along their local z axis.
+    """
+    length = float(np.linalg.norm(direction))
+    if length == 0.0:
+        return np.eye(3)
+    z = np.asarray(direction, dtype=np.float64) / length
+    helper = np.zeros(3)
+    helper[int(np.argmin(np.abs(z)))] = 1.0
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 SPHERE, CAPSULE, BOX = 0, 1, 2
 OBSTACLE_PARAMETER_COUNT = 15
 

@@ -7,13 +7,15 @@ motion :math:`q(t) = q_0 + t\,\Delta q`, :math:`t \in [0, 1]`.
 
 **The bound.** A point :math:`p` of link :math:`i` moves with velocity
 :math:`\sum_{j \le i} \dot q_j\, \hat a_j \times (p - o_j)`, so its speed is at
-most :math:`B = \sum_j \lvert \Delta q_j \rvert R_j` per unit of :math:`t`, where
-:math:`R_j` bounds the distance from joint :math:`j` to any point of the links
-after it (:func:`compute_sweep_radii`). Obstacles are static, so the clearance
-:math:`c(t) = \min \rho - \rho_0` changes no faster than :math:`B`. From a sample
-with clearance :math:`c > 0`, the motion is therefore clear for
-:math:`\Delta t < c / B`; advancing by that much and sampling again either
-reaches :math:`t = 1` or finds the clearance gone.
+most :math:`B_i = \sum_{j \le i} \lvert \Delta q_j \rvert R_{ji}` per unit of
+:math:`t`, where :math:`R_{ji}` bounds the distance from joint :math:`j` to any
+point of link :math:`i` in any configuration (:func:`compute_sweep_radii`).
+Obstacles are static, so link :math:`i`'s clearance :math:`c_i(t) = \min_j
+\rho_{(i,j)} - \rho_0` changes no faster than :math:`B_i`. From a sample where
+every :math:`c_i > 0`, the motion is therefore clear for
+:math:`\Delta t < \min_i c_i / B_i`; advancing by that much and sampling again
+either reaches :math:`t = 1` or finds a clearance gone. The whole loop runs in
+one compiled call.
 
 Only obstacle zones are certified this way; self-collision and joint limits are
 checked at the configurations themselves (joint limits are linear in
@@ -25,8 +27,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers._jit import jit
 from controllers.chain import SerialChain
-from controllers.field import PotentialField
+from controllers.field import PotentialField, nearest_obstacles_packed
 
 #: Clearance [m] below which a sampled configuration counts as touching its zone.
 CONTACT_TOLERANCE = 1e-9
@@ -35,32 +38,53 @@ MAX_SAMPLES = 10_000
 
 
 def compute_sweep_radii(chain: SerialChain) -> NDArray[np.float64]:
-    r"""``(n,)`` bound :math:`R_j` [m] on the distance from joint :math:`j` to any point of links :math:`j, \dots, n-1`.
+    r"""``(n, n)`` bounds :math:`R_{ji}` [m] on the distance from joint :math:`j` to any point of link :math:`i \ge j`.
 
-    Valid for every configuration: the chain's offsets and link extents are
-    summed, which bounds any folding of the links in between.
+    Valid for every configuration: the chain's offsets between joints :math:`j`
+    and :math:`i` plus link :math:`i`'s extent, which bounds any folding in
+    between. Entries with :math:`i < j` are zero (joint :math:`j` does not move link :math:`i`).
     """
-    offsets = np.linalg.norm(chain.joint_positions, axis=1)  # |o_k - o_{k-1}|
+    offsets = np.linalg.norm(chain.joint_positions, axis=1)  # |o_k - o_{k-1}|, whatever the angles
     extents = np.linalg.norm(chain.link_segments, axis=2).max(axis=1) + chain.link_radii
     n = chain.n_joints
-    radii = np.empty(n)
+    radii = np.zeros((n, n))
     for j in range(n):
-        reach = 0.0
-        best = 0.0
         for i in range(j, n):
-            if i > j:
-                reach += offsets[i]
-            best = max(best, reach + extents[i])
-        radii[j] = best
+            radii[j, i] = offsets[j + 1 : i + 1].sum() + extents[i]
     return radii
+
+
+@jit
+def sweep_entry_kernel(q_from, step, radii, model, kinds, rho0, tolerance, max_samples):  # type: ignore[no-untyped-def]
+    """Conservative advancement along ``q_from + t step``; ``t`` of a possible entry, or -1 if clear."""
+    n = q_from.shape[0]
+    speeds = np.zeros(n)
+    for j in range(n):
+        magnitude = abs(step[j])
+        for i in range(j, n):
+            speeds[i] += magnitude * radii[j, i]
+    t = 0.0
+    for _ in range(max_samples):
+        distances, _, _ = nearest_obstacles_packed(q_from + t * step, model, kinds)
+        advance = np.inf
+        for i in range(n):
+            clearance = distances[i] - rho0
+            if clearance <= tolerance:
+                return t
+            if speeds[i] > 0.0:
+                advance = min(advance, clearance / speeds[i])
+        if t + advance >= 1.0:
+            return -1.0
+        t += advance
+    return t
 
 
 def find_sweep_entry(
     field: PotentialField,
     q_from: NDArray[np.float64],
     step: NDArray[np.float64],
-    start_clearance: float,
     radii: NDArray[np.float64],
+    start_clearance: float | None = None,
 ) -> float | None:
     """Where the motion ``q_from + t * step`` first may enter an obstacle zone.
 
@@ -68,21 +92,27 @@ def find_sweep_entry(
         field: Gives the obstacles and :math:`\\rho_0`.
         q_from: ``(n,)`` start configuration [rad].
         step: ``(n,)`` joint step [rad].
-        start_clearance: Clearance at ``q_from`` [m] (already known to the caller).
         radii: Output of :func:`compute_sweep_radii` for the field's chain.
+        start_clearance: Smallest clearance at ``q_from`` [m], if the caller knows it:
+            a motion too short to close it is certified without any query.
 
     Returns:
         ``None`` if the whole motion is certified clear, else the fraction
-        :math:`t \\in [0, 1]` of the step at which the clearance fell below
+        :math:`t \\in [0, 1]` of the step at which a clearance fell below
         :data:`CONTACT_TOLERANCE`.
     """
-    speed = float(np.abs(step) @ radii)
-    t, clearance = 0.0, start_clearance
-    for _ in range(MAX_SAMPLES):
-        if clearance <= CONTACT_TOLERANCE:
-            return t
-        if speed * (1.0 - t) < clearance:
+    if start_clearance is not None and start_clearance > CONTACT_TOLERANCE:
+        if float(np.abs(step) @ radii.max(axis=1)) < start_clearance:  # no link can travel that far
             return None
-        t += clearance / speed
-        clearance = field.evaluate(q_from + t * step, with_gradient=False).min_clearance
-    return t
+    model, kinds, _ = field.packed
+    t = sweep_entry_kernel(
+        np.ascontiguousarray(q_from, dtype=np.float64),
+        np.ascontiguousarray(step, dtype=np.float64),
+        radii,
+        model,
+        kinds,
+        field.params.obstacles.rho0,
+        CONTACT_TOLERANCE,
+        MAX_SAMPLES,
+    )
+    return None if t < 0.0 else float(t)

@@ -57,3 +57,10 @@ def test_controllers_sources_import_only_numpy_numba_scipy_fcl_and_the_standard_
 def test_lower_layers_never_import_higher_ones(package: str, forbidden: set[str]) -> None:
     offenders = {path: names & forbidden for path, names in imported_top_level_modules(package).items() if names & forbidden}
     assert offenders == {}
+
+
+def test_only_the_simulation_module_imports_pybullet() -> None:
+    importers = {
+        path for path, names in imported_top_level_modules("gym_newtonpf").items() if names & {"pybullet", "pybullet_utils"}
+    }
+    assert importers == {"gym_newtonpf/simulation.py"}

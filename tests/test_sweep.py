@@ -27,14 +27,15 @@ from controllers.sweep import compute_sweep_radii, find_sweep_entry
 def test_sweep_bound_exceeds_the_travel_of_every_link_point(rng: np.random.Generator, n: int) -> None:
     chain = random_chain(rng, n, link_radius=0.0)
     radii = compute_sweep_radii(chain)
+    assert np.all(np.tril(radii, -1) == 0.0)
     for _ in range(10):
         q, step = rng.uniform(-np.pi, np.pi, n), rng.normal(scale=0.5, size=n)
-        bound = float(np.abs(step) @ radii)
+        bounds = np.abs(step) @ radii  # (n,): one speed bound per link
         samples = np.array([forward_kinematics(chain, q + t * step).link_segments for t in np.linspace(0.0, 1.0, 400)])
         # Endpoints and midpoints of every link; the travel is the length of each point's polyline.
         points = np.concatenate([samples, samples.mean(axis=2, keepdims=True)], axis=2)
-        travel = np.linalg.norm(np.diff(points, axis=0), axis=-1).sum(axis=0)
-        assert travel.max() <= bound
+        travel = np.linalg.norm(np.diff(points, axis=0), axis=-1).sum(axis=0)  # (n, 3 points)
+        assert np.all(travel.max(axis=1) <= bounds)
 
 
 def test_a_step_that_jumps_over_an_obstacle_is_caught() -> None:
@@ -47,10 +48,10 @@ def test_a_step_that_jumps_over_an_obstacle_is_caught() -> None:
     )
     start, step = np.array([-0.5]), np.array([1.0])
     assert field.evaluate(start).min_clearance > 0.3 and field.evaluate(start + step).min_clearance > 0.3
-    entry = find_sweep_entry(field, start, step, field.evaluate(start).min_clearance, compute_sweep_radii(field.chain))
+    entry = find_sweep_entry(field, start, step, compute_sweep_radii(field.chain), field.evaluate(start).min_clearance)
     assert entry is not None and 0.3 < entry < 0.5
     assert (
-        find_sweep_entry(field, start, 0.1 * step, field.evaluate(start).min_clearance, compute_sweep_radii(field.chain)) is None
+        find_sweep_entry(field, start, 0.1 * step, compute_sweep_radii(field.chain), field.evaluate(start).min_clearance) is None
     )
 
 

@@ -151,7 +151,9 @@ class Test2Method(NamedTuple):
     result: PlanResult
 
 
-def make_controller(method: str, field_: PotentialField, alpha: float, normalized: bool, config: ReproductionConfig) -> Controller:
+def make_controller(
+    method: str, field_: PotentialField, alpha: float, normalized: bool, config: ReproductionConfig
+) -> Controller:
     """The controller called ``method`` on ``field_`` with step size ``alpha``."""
     if method == "newton":
         return NewtonController(field_, alpha, normalized=normalized, damping=config.damping)

@@ -12,17 +12,17 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import imageio.v3 as iio  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import imageio.v3 as iio
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+from numpy.typing import NDArray
 
-from agents.reproduction.experiments import Test1Method, Test2Method  # noqa: E402
-from controllers.kinematics import forward_kinematics  # noqa: E402
-from controllers.paper import PaperScene, PaperSetup  # noqa: E402
+from agents.reproduction.experiments import Test1Method, Test2Method
+from controllers.kinematics import forward_kinematics
+from controllers.paper import PaperScene, PaperSetup
 
 COLORS = {"newton": "tab:blue", "gradient": "tab:red", "momentum": "tab:orange"}
 LABELS = {"newton": "Newton", "gradient": "Gradient descent", "momentum": "Gradient descent with momentum"}
@@ -151,7 +151,9 @@ def plot_test2_convergence(results: dict[str, Test2Method], path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for method, result in results.items():
         distance = result.result.distance_to_goal
-        ax.plot(np.arange(1, len(distance) + 1), distance, color=COLORS[method], label=f"{LABELS[method]} (alpha {result.alpha:.3g})")
+        ax.plot(
+            np.arange(1, len(distance) + 1), distance, color=COLORS[method], label=f"{LABELS[method]} (alpha {result.alpha:.3g})"
+        )
     ax.axhline(0.02, color="tab:green", ls="--", lw=0.8, label="tolerance 0.02 m")
     ax.set_xscale("log")
     ax.set_yscale("log")

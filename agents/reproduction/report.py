@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.reproduction.experiments import CONFIG_REASONS, ReproductionConfig, Test1Method, Test2Method
+from agents.reproduction.experiments import CONFIG_REASONS, ReproductionConfig, RunSummary, Test1Method, Test2Method
 from controllers.paper import PARAMETER_REASONS
 
 #: The paper's figures (Tables 2 and 4).
@@ -141,7 +141,8 @@ def write_report(
         f"Newton and gradient descent in the normalised form of eqs. 7-9, both at alpha = {test1['newton'].alpha:.4g} rad:",
         f"the largest step size for which neither enters a rho0 zone in {config.test1_iterations:,} iterations.",
         "",
-        "| method | min reach distance rho(15,j) - rho0 [m] | paper [m] | sign changes of the first joint's step | iterations | reached goal |",
+        "| method | min reach distance rho(15,j) - rho0 [m] | paper [m] | sign changes of the first joint's step "
+        "| iterations | reached goal |",
         "|---|---|---|---|---|---|",
     ]
     for method, r in test1.items():
@@ -171,11 +172,7 @@ def write_report(
         "",
     ]
     for method, search in ((m, r.search) for m, r in test2.items()):
-        trials = ", ".join(
-            f"{t.alpha:.3g}: {'reached in ' + format(t.iterations, ',') if t.reached else ('collided' if t.collided else 'no goal')}"
-            + (" and collided" if t.reached and t.collided else "")
-            for t in search.trials
-        )
+        trials = ", ".join(f"{t.alpha:.3g}: {_outcome(t)}" for t in search.trials)
         lines.append(f"- **{method}**: {trials}.")
     lines += [
         "",
@@ -188,9 +185,8 @@ def write_report(
     ]
     for name, reason in PARAMETER_REASONS.items():
         lines.append(f"| {name} | {getattr(s, name):g} | {reason} |")
-    lines.append(
-        f"| damping | max {config.damping.max_damping:g} m^2, threshold {config.damping.singular_threshold:g} m^2 | {CONFIG_REASONS['damping']} |"
-    )
+    damping = f"max {config.damping.max_damping:g} m^2, threshold {config.damping.singular_threshold:g} m^2"
+    lines.append(f"| damping | {damping} | {CONFIG_REASONS['damping']} |")
     for name in ("momentum", "test1_iterations", "newton_budget", "first_order_budget"):
         lines.append(f"| {name} | {getattr(config, name):g} | {CONFIG_REASONS[name]} |")
     lines.append(f"| alpha search | {config.alpha_max:g} down to {config.alpha_min:g} | {CONFIG_REASONS['alpha search']} |")
@@ -213,6 +209,12 @@ def write_report(
     return path
 
 
+def _outcome(trial: RunSummary) -> str:
+    if trial.collided:
+        return "collided"
+    return f"reached in {trial.iterations:,}" if trial.reached else "no goal"
+
+
 def _test2_table(results: dict[str, Test2Method], config: ReproductionConfig) -> str:
     rows = ["| method | iterations | paper | alpha | reached | entered rho0 |", "|---|---|---|---|---|---|"]
     for method, r in results.items():
@@ -227,7 +229,7 @@ def _sensitivity_section(rows: list[dict[str, Any]]) -> list[str]:
     lines = [
         "## Sensitivity to the parameters the paper does not give",
         "",
-        "Test 2 (standard forms) with one parameter set per row; iterations to the goal (\"-\": not reached in budget).",
+        'Test 2 (standard forms) with one parameter set per row; iterations to the goal ("-": not reached in budget).',
         "",
         "| rho1 [m] | k_rep | lambda_max [m^2] | newton | gradient | momentum |",
         "|---|---|---|---|---|---|",

@@ -10,7 +10,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from agents.reproduction import figures
-from agents.reproduction.experiments import RunCache, ReproductionConfig, run_test1, run_test2
+from agents.reproduction.experiments import ReproductionConfig, RunCache, run_test1, run_test2
 from agents.reproduction.report import check_acceptance, write_report, write_results_json
 from controllers.newton import DampingParams
 from controllers.paper import TEST1, TEST2

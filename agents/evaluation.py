@@ -1,0 +1,251 @@
+"""``newtonpf eval``: score controllers (and, later, agents) on an environment, episode by episode.
+
+Episode ``i`` is reset with seed ``seed + i``, so every controller meets the same
+scenes. Per episode it records success, collision, the smallest clearance, the
+number of steps, the end-effector path length, the oscillation count and the
+policy's decision time per step; the summary has the form::
+
+    {"env_id", "controller", "episodes", "seed", "success_rate", "collision_rate",
+     "min_clearance": {"mean", "p05", "min"}, "mean_steps", "mean_path_length",
+     "oscillation_index", "step_time_us": {"median", "p95"}, "per_episode": [...]}
+
+**Oscillation index.** The sign flips of every joint's measured step
+:math:`q_{t+1} - q_t` along an episode (steps under 1e-6 rad are ignored), summed
+over the joints and divided by the number of chances to flip,
+:math:`n (T - 1)` for :math:`T` steps: 0 for motion that never reverses, 1 if
+every joint reverses at every tick. The reported figure is the mean over episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+from tqdm.auto import tqdm
+
+import gym_newtonpf  # noqa: F401  (registers the ids)
+from gym_newtonpf.expert import METHODS, ControllerPolicy
+from gym_newtonpf.recording import record_episode
+
+CONTROLLERS = (*METHODS, "zero", "random")
+#: Joint steps smaller than this [rad] carry no sign for the oscillation count.
+STILL = 1e-6
+
+
+class ZeroPolicy:
+    """Always the zero action: the arm holds still (a floor for every metric)."""
+
+    def __init__(self, env: Any) -> None:
+        self.shape = env.action_space.shape
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[NDArray[np.float32], Any]:
+        return np.zeros(self.shape, dtype=np.float32), state
+
+
+class RandomPolicy:
+    """Uniform random actions from a seeded generator."""
+
+    def __init__(self, env: Any, seed: int) -> None:
+        self.space = env.action_space
+        self.rng = np.random.default_rng(seed)
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[NDArray[np.float32], Any]:
+        low, high = self.space.low, self.space.high
+        return self.rng.uniform(low, high).astype(np.float32), state
+
+
+def make_policy(name: str, env: Any, seed: int) -> Any:
+    """The policy called ``name`` (one of :data:`CONTROLLERS`) acting in ``env``."""
+    if name in METHODS:
+        return ControllerPolicy(env, name)
+    if name == "zero":
+        return ZeroPolicy(env)
+    if name == "random":
+        return RandomPolicy(env, seed)
+    raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+
+
+def oscillation_index(joint_steps: NDArray[np.float64]) -> float:
+    """Sign flips of ``(T, n)`` joint steps per chance to flip (see the module docstring)."""
+    steps = np.where(np.abs(joint_steps) < STILL, 0.0, np.sign(joint_steps))
+    if len(steps) < 2:
+        return 0.0
+    flips = (steps[1:] * steps[:-1]) < 0.0
+    return float(flips.sum() / flips.size)
+
+
+@dataclass
+class EpisodeRecord:
+    """One evaluated episode."""
+
+    seed: int
+    success: bool
+    collision: bool
+    steps: int
+    min_clearance: float
+    path_length: float
+    oscillation_index: float
+    final_distance: float
+    step_times_us: list[float]
+
+    def to_json(self) -> dict[str, Any]:
+        record = {k: v for k, v in self.__dict__.items() if k != "step_times_us"}
+        record["min_clearance"] = _finite_or_none(self.min_clearance)
+        record["median_step_time_us"] = float(np.median(self.step_times_us)) if self.step_times_us else None
+        return record
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord:
+    """One episode from ``reset(seed=seed)`` to its end."""
+    observation, info = env.reset(seed=seed)
+    joint_steps, times = [], []
+    n = env.unwrapped.chain.n_joints  # type: ignore[attr-defined]
+    ee = np.asarray(observation["achieved_goal"], dtype=np.float64)
+    path_length, steps = 0.0, 0
+    while True:
+        start = time.perf_counter()
+        action, _ = policy.predict(observation, episode_start=np.array([steps == 0]), deterministic=True)
+        times.append(1e6 * (time.perf_counter() - start))
+        observation, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        joint_steps.append(np.asarray(observation["observation"][n : 2 * n], dtype=np.float64))
+        next_ee = np.asarray(observation["achieved_goal"], dtype=np.float64)
+        path_length += float(np.linalg.norm(next_ee - ee))
+        ee = next_ee
+        if terminated or truncated:
+            break
+    return EpisodeRecord(
+        seed=seed,
+        success=bool(info["is_success"]),
+        collision=bool(info["collision"]),
+        steps=steps,
+        min_clearance=float(info["episode_min_clearance"]),
+        path_length=path_length,
+        oscillation_index=oscillation_index(np.array(joint_steps)),
+        final_distance=float(info["distance_to_goal"]),
+        step_times_us=times,
+    )
+
+
+def summarise(env_id: str, controller: str, seed: int, records: Sequence[EpisodeRecord]) -> dict[str, Any]:
+    """The summary document of :func:`evaluate` (module docstring)."""
+    clearances = np.array([r.min_clearance for r in records if np.isfinite(r.min_clearance)])
+    times = np.concatenate([r.step_times_us for r in records]) if records else np.zeros(0)
+    return {
+        "env_id": env_id,
+        "controller": controller,
+        "episodes": len(records),
+        "seed": seed,
+        "success_rate": float(np.mean([r.success for r in records])),
+        "collision_rate": float(np.mean([r.collision for r in records])),
+        "min_clearance": {
+            "mean": float(clearances.mean()) if clearances.size else None,
+            "p05": float(np.percentile(clearances, 5)) if clearances.size else None,
+            "min": float(clearances.min()) if clearances.size else None,
+        },
+        "mean_steps": float(np.mean([r.steps for r in records])),
+        "mean_path_length": float(np.mean([r.path_length for r in records])),
+        "oscillation_index": float(np.mean([r.oscillation_index for r in records])),
+        "step_time_us": {"median": float(np.median(times)), "p95": float(np.percentile(times, 95))},
+        "per_episode": [r.to_json() for r in records],
+    }
+
+
+def evaluate(
+    env_id: str,
+    controller: str,
+    episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    gif_dir: Path | None = None,
+    progress: bool = True,
+    on_episode: Callable[[EpisodeRecord], None] | None = None,
+) -> dict[str, Any]:
+    """Evaluate ``controller`` on ``episodes`` episodes of ``env_id``, episode ``i`` seeded ``seed + i``.
+
+    With ``gif_dir``, the first episode is also written as a GIF (rendered in a
+    second env, so that rendering never slows the timed steps). Interrupted with
+    Ctrl-C, it returns the summary of the finished episodes, marked ``"interrupted"``.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    kwargs = dict(env_kwargs or {})
+    env = gym.make(env_id, **kwargs)
+    policy = make_policy(controller, env, seed)
+    records: list[EpisodeRecord] = []
+    interrupted = False
+    try:
+        for index in tqdm(range(episodes), desc=f"{controller} on {env_id}", unit="episode", disable=not progress):
+            record = run_episode(env, policy, seed + index)
+            records.append(record)
+            if on_episode is not None:
+                on_episode(record)
+    except KeyboardInterrupt:
+        # Keep what finished: the summary covers the completed episodes and says it was cut short.
+        interrupted = True
+    finally:
+        env.close()
+    if not records:
+        raise KeyboardInterrupt
+    if interrupted:
+        return {**summarise(env_id, controller, seed, records), "interrupted": True}
+    if gif_dir is not None:
+        render_env = gym.make(env_id, render_mode="rgb_array", **kwargs)
+        try:
+            name = env_id.replace("/", "_")
+            record_episode(
+                render_env,
+                make_policy(controller, render_env, seed),
+                seed,
+                gif_dir / f"{name}_{controller}_seed{seed}.gif",
+                every=2,
+            )
+        finally:
+            render_env.close()
+    return summarise(env_id, controller, seed, records)
+
+
+def format_table(summaries: Sequence[dict[str, Any]]) -> str:
+    """A plain-text comparison table, one row per controller."""
+    header = (
+        f"{'controller':<10} {'success':>8} {'collision':>9} {'min clear [m]':>14} {'steps':>7} "
+        f"{'path [m]':>9} {'oscillation':>11} {'step [us]':>10}"
+    )
+    rows = [header, "-" * len(header)]
+    for s in summaries:
+        clearance = s["min_clearance"]["min"]
+        rows.append(
+            f"{s['controller']:<10} {s['success_rate']:>8.0%} {s['collision_rate']:>9.0%} "
+            f"{(f'{clearance:.4f}' if clearance is not None else '-'):>14} {s['mean_steps']:>7.1f} "
+            f"{s['mean_path_length']:>9.2f} {s['oscillation_index']:>11.3f} {s['step_time_us']['median']:>10.0f}"
+        )
+    return "\n".join(rows)
+
+
+def parse_env_kwargs(pairs: Sequence[str]) -> dict[str, Any]:
+    """``["k=v", ...]`` to keyword arguments; values are read as JSON when they parse (numbers, booleans, null)."""
+    kwargs: dict[str, Any] = {}
+    for pair in pairs:
+        key, separator, value = pair.partition("=")
+        if not separator or not key:
+            raise ValueError(f"--env-kwargs entries must look like key=value, got {pair!r}")
+        try:
+            kwargs[key] = json.loads(value)
+        except json.JSONDecodeError:
+            kwargs[key] = value
+    return kwargs

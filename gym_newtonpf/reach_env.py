@@ -1,0 +1,357 @@
+"""The reaching environment: a redundant planar arm, obstacles, a goal."""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+from numpy.typing import NDArray
+
+from controllers._validation import check_positive, check_positive_int
+from controllers.chain import planar_arm
+from controllers.field import NearestObstacles, PotentialField, nearest_obstacles_packed
+from controllers.paper import PAPER_SETUP
+from controllers.potentials.params import PotentialParams
+from controllers.sweep import compute_sweep_radii, find_sweep_entry
+from gym_newtonpf.reward import RewardParams, compute_reward
+from gym_newtonpf.scene_sampler import check_difficulty, sample_scene
+from gym_newtonpf.scenes import Scene, paper_scene
+from gym_newtonpf.simulation import BulletSim
+
+SCENES = ("random", "test1", "test2")
+
+
+class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzPickle):
+    """A hyper-redundant planar arm reaches for a goal among circular obstacles.
+
+    ## Description
+
+    The arm of Safeea, Béarée and Neto (2020): ``n_links`` links of ``link_length``
+    in the horizontal :math:`xy` plane, every joint turning about :math:`z`, the base
+    at the origin, starting upright along :math:`+y` and fully stretched. The task
+    is to bring the end effector within ``tolerance`` (0.02 m, as in the paper) of
+    the goal without entering any obstacle's forbidden zone: the links must stay
+    more than :math:`\\rho_0` (0.01 m) from every circle. Links may cross one
+    another, as in the paper's planar arm; only obstacle zones count.
+
+    Scenes are the paper's Test 1 or Test 2 (``scene="test1"``/``"test2"``) or
+    random (``scene="random"``) at a ``difficulty`` of ``"easy"``, ``"medium"``
+    (ten circles around the upper workspace, like the paper's) or ``"hard"``;
+    :mod:`gym_newtonpf.scene_sampler` says how they are drawn and checked.
+
+    PyBullet simulates the arm (:class:`~gym_newtonpf.simulation.BulletSim`),
+    loaded from a URDF generated from the same
+    :class:`~controllers.chain.SerialChain` that :mod:`controllers` uses.
+
+    ## Action space
+
+    ``Box(-1, 1, (n_links,), float32)``: the change of every joint's position target,
+    in units of ``max_joint_step`` [rad]. The target is the measured angle plus
+    ``action * max_joint_step``; PyBullet's position control then tracks it over
+    ``substeps`` physics steps of ``timestep`` seconds (one control tick lasts
+    ``dt = substeps * timestep``, 1/60 s by default). An action with the wrong shape,
+    a NaN, or an entry outside [-1, 1] raises ``ValueError``.
+
+    ## Observation space
+
+    A ``Dict`` for goal-conditioned agents (SB3's HER), float32, SI units:
+
+    | key | index | meaning | unit |
+    |---|---|---|---|
+    | ``observation`` | ``[0, n)`` | joint angles :math:`q` | rad |
+    | | ``[n, 2n)`` | last joint step :math:`q_t - q_{t-1}` | rad |
+    | | ``[2n, 2n+3)`` | end-effector position | m |
+    | | ``[2n+3, 3n+3)`` | per link: clearance :math:`\\min_j \\rho_{(i,j)} - \\rho_0`, capped at ``sensing_range`` | m |
+    | | ``[3n+3, 6n+3)`` | per link: vector to its nearest obstacle (link-major, x y z), 0 beyond the range | m |
+    | ``achieved_goal`` | ``[0, 3)`` | end-effector position | m |
+    | ``desired_goal`` | ``[0, 3)`` | goal position | m |
+
+    ## Rewards
+
+    ``reward_type="dense"``: minus the distance to the goal [m], minus
+    ``clearance_weight`` times the shortfall of the clearance below
+    ``safety_margin`` (as a fraction), minus ``collision_weight`` on a collision.
+    ``"sparse"``: -1 until success, 0 on success. :meth:`compute_reward` is
+    batched for HER (:mod:`gym_newtonpf.reward`).
+
+    ## Starting state
+
+    The scene's start (upright, :math:`q = 0`) at rest; ``reset(options={"start": q})``
+    overrides it and ``reset(options={"scene": scene})`` replaces the scene.
+
+    ## Episode end
+
+    ``terminated`` on success (end effector within ``tolerance``) and on collision
+    (a link inside a forbidden zone, at the tick or anywhere on the joint-space
+    motion between two ticks, certified by :mod:`controllers.sweep`). Truncation
+    comes from ``TimeLimit`` (``max_episode_steps`` at registration).
+
+    ## Info
+
+    ``is_success``, ``collision``, ``min_clearance`` (this tick, [m], ``inf``
+    without obstacles), ``episode_min_clearance`` [m], ``cost`` (1 if the
+    clearance is below ``safety_margin``, else 0: the safe-RL convention) and
+    ``distance_to_goal`` [m].
+
+    ## Arguments
+
+    ``n_links`` (15), ``link_length`` (0.2 m), ``link_radius`` (0.01 m),
+    ``scene`` (``"random"``, ``"test1"``, ``"test2"``), ``difficulty`` (``"medium"``),
+    ``n_obstacles`` (the difficulty's count), ``reward_type`` (``"dense"``),
+    ``max_joint_step`` (0.02 rad: 1.2 rad/s at 60 Hz), ``substeps`` (2), ``timestep`` (1/120 s),
+    ``tolerance`` (0.02 m), ``safety_margin`` (0.02 m), ``sensing_range`` (0.5 m),
+    ``potential_params`` (:data:`controllers.paper.PAPER_SETUP`'s, whose
+    :math:`\\rho_0` defines the forbidden zones), ``render_mode`` (``None``,
+    ``"rgb_array"`` or ``"human"``), ``render_width``/``render_height`` (480).
+
+    ## Version history
+
+    * v0: initial release.
+    """
+
+    # Gymnasium's convention: a class-level default, replaced per instance (never mutated) in __init__.
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array", "human"], "render_fps": 60}  # noqa: RUF012
+
+    def __init__(
+        self,
+        n_links: int = 15,
+        link_length: float = 0.2,
+        link_radius: float = 0.01,
+        scene: str = "random",
+        difficulty: str = "medium",
+        n_obstacles: int | None = None,
+        reward_type: str = "dense",
+        max_joint_step: float = 0.02,
+        substeps: int = 2,
+        timestep: float = 1.0 / 120.0,
+        tolerance: float = 0.02,
+        safety_margin: float = 0.02,
+        sensing_range: float = 0.5,
+        potential_params: PotentialParams | None = None,
+        render_mode: str | None = None,
+        render_width: int = 480,
+        render_height: int = 480,
+    ) -> None:
+        # Pickling rebuilds the env from these arguments: a BulletClient cannot be pickled.
+        EzPickle.__init__(
+            self,
+            n_links=n_links,
+            link_length=link_length,
+            link_radius=link_radius,
+            scene=scene,
+            difficulty=difficulty,
+            n_obstacles=n_obstacles,
+            reward_type=reward_type,
+            max_joint_step=max_joint_step,
+            substeps=substeps,
+            timestep=timestep,
+            tolerance=tolerance,
+            safety_margin=safety_margin,
+            sensing_range=sensing_range,
+            potential_params=potential_params,
+            render_mode=render_mode,
+            render_width=render_width,
+            render_height=render_height,
+        )
+        if scene not in SCENES:
+            raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if (
+            render_mode == "human"
+            and sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        ):
+            # PyBullet's GUI would wait forever for a window; say so instead.
+            raise ValueError("render_mode='human' opens PyBullet's GUI and needs a display (DISPLAY is unset); use 'rgb_array'")
+        if n_obstacles is not None and (isinstance(n_obstacles, bool) or not isinstance(n_obstacles, int) or n_obstacles < 0):
+            raise ValueError(f"n_obstacles must be an integer >= 0 or None, got {n_obstacles!r}")
+        self.chain = planar_arm(check_positive_int("n_links", n_links), link_length, link_radius)
+        self.scene_kind = scene
+        self.difficulty = check_difficulty(difficulty)
+        self.n_obstacles = n_obstacles
+        self.reward_params = RewardParams(reward_type, tolerance, safety_margin)
+        self.max_joint_step = check_positive("max_joint_step", max_joint_step)
+        self.substeps = check_positive_int("substeps", substeps)
+        self.timestep = check_positive("timestep", timestep)
+        self.sensing_range = check_positive("sensing_range", sensing_range)
+        self.potential_params = PAPER_SETUP.potential_params if potential_params is None else potential_params
+        if not isinstance(self.potential_params, PotentialParams):
+            raise ValueError(f"potential_params must be PotentialParams or None, got {type(self.potential_params).__name__}")
+        self.render_mode = render_mode
+        self.render_width = check_positive_int("render_width", render_width)
+        self.render_height = check_positive_int("render_height", render_height)
+        # Per instance, never written into the class-level dict.
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.dt)}
+
+        n = self.chain.n_joints
+        reach = float(self.chain.link_lengths.sum()) + 0.5
+        size = 6 * n + 3
+        low = np.concatenate(
+            [np.full(n, -2 * np.pi), np.full(n, -2 * np.pi), np.full(3, -reach), np.full(n, -reach), np.full(3 * n, -reach)]
+        )
+        self.observation_space = spaces.Dict(  # type: ignore[assignment]
+            {
+                "observation": spaces.Box(low.astype(np.float32), -low.astype(np.float32), (size,), np.float32),
+                "achieved_goal": spaces.Box(-reach, reach, (3,), np.float32),
+                "desired_goal": spaces.Box(-reach, reach, (3,), np.float32),
+            }
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
+
+        self._sim = BulletSim(self.timestep, gui=render_mode == "human")
+        with self._sim.no_rendering():
+            self._sim.load_arm(self.chain)
+            self._sim.add_marker("goal", np.zeros(3))
+        self._sweep_radii = compute_sweep_radii(self.chain)
+        self._obstacle_names: list[str] = []
+        self.scene: Scene | None = None
+        self.field: PotentialField | None = None
+        self._q = np.zeros(n)
+        self._last_step = np.zeros(n)
+        self._episode_min_clearance = np.inf
+        self._clearance = np.inf
+        self._closed = False
+
+    # -- the Gymnasium API --------------------------------------------------------
+
+    @property
+    def dt(self) -> float:
+        """Duration of one control tick [s]."""
+        return self.substeps * self.timestep
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
+        super().reset(seed=seed)
+        options = {} if options is None else dict(options)
+        unknown = set(options) - {"scene", "start"}
+        if unknown:
+            raise ValueError(f"options may contain 'scene' and 'start', got {sorted(unknown)}")
+        scene = options.get("scene") or self._make_scene()
+        if not isinstance(scene, Scene):
+            raise ValueError(f"options['scene'] must be a Scene, got {type(scene).__name__}")
+        if "start" in options:
+            scene = scene.with_start(options["start"])
+        if scene.start.shape != (self.chain.n_joints,):
+            raise ValueError(f"the start must have shape ({self.chain.n_joints},), got {scene.start.shape}")
+        self._load_scene(scene)
+        evaluation = self.field.evaluate(scene.start, with_gradient=False)  # type: ignore[union-attr]
+        if evaluation.violation is not None:
+            raise ValueError(f"the start configuration is inside a forbidden zone: {evaluation.violation.describe()}")
+        self._sim.reset_joint_angles(scene.start)
+        self._q = self._sim.get_joint_angles()
+        self._last_step = np.zeros(self.chain.n_joints)
+        self._episode_min_clearance = np.inf
+        observation, info = self._observe(collision=False)
+        if self.render_mode == "human":
+            self.render()
+        return observation, info
+
+    def step(self, action: NDArray[np.float32]) -> tuple[dict[str, NDArray[np.float32]], float, bool, bool, dict[str, Any]]:
+        if self.field is None:
+            raise RuntimeError("call reset() before step()")
+        command = self._check_action(action)
+        previous = self._q
+        self._sim.set_joint_targets(previous + command * self.max_joint_step)
+        self._sim.step(self.substeps)
+        self._q = self._sim.get_joint_angles()
+        self._last_step = self._q - previous
+        crossed = find_sweep_entry(self.field, previous, self._last_step, self._sweep_radii, self._clearance) is not None
+        observation, info = self._observe(collision=crossed)
+        reward = compute_reward(observation["achieved_goal"], observation["desired_goal"], info, self.reward_params)  # type: ignore[arg-type]
+        terminated = bool(info["is_success"] or info["collision"])
+        if self.render_mode == "human":
+            self.render()
+        return observation, float(reward), terminated, False, info
+
+    def compute_reward(
+        self, achieved_goal: NDArray[np.float64], desired_goal: NDArray[np.float64], info: Any
+    ) -> NDArray[np.float64] | float:
+        """Batched reward for HER; see :mod:`gym_newtonpf.reward`."""
+        return compute_reward(achieved_goal, desired_goal, info, self.reward_params)
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """An RGB frame (``rgb_array``) from above, framing the whole arm; ``None`` in ``human`` mode."""
+        if self.render_mode != "rgb_array":
+            return None
+        length = float(self.chain.link_lengths.sum())
+        return self._sim.render(
+            self.render_width,
+            self.render_height,
+            target=np.array([0.0, 0.45 * length, 0.0]),
+            distance=3.0 * length,
+            yaw=0.0,
+            pitch=-89.99,
+            fov=22.0,
+        )
+
+    def close(self) -> None:
+        """Release PyBullet; closing again does nothing."""
+        if not self._closed:
+            self._closed = True
+            self._sim.close()
+
+    # -- internals ----------------------------------------------------------------
+
+    def _make_scene(self) -> Scene:
+        if self.scene_kind == "random":
+            return sample_scene(self.np_random, self.chain, self.difficulty, self.potential_params, self.n_obstacles)
+        return paper_scene(self.scene_kind, self.chain.n_joints)
+
+    def _load_scene(self, scene: Scene) -> None:
+        with self._sim.no_rendering():
+            self._obstacle_names = self._sim.set_obstacles(scene.obstacles, planar=True)
+            self._sim.move_body("goal", scene.goal)
+        self.scene = scene
+        self.field = PotentialField(self.chain, scene.goal, scene.obstacles, self.potential_params)
+
+    def _check_action(self, action: Any) -> NDArray[np.float64]:
+        command = np.asarray(action, dtype=np.float64)
+        if command.shape != (self.chain.n_joints,):
+            raise ValueError(f"action must have shape ({self.chain.n_joints},), got shape {command.shape}")
+        if np.abs(command).max() <= 1.0:  # one reduction: NaN fails it too
+            return command
+        if not np.all(np.isfinite(command)):
+            raise ValueError(
+                f"action must be finite, got {command[~np.isfinite(command)][0]} at index {int(np.argmax(~np.isfinite(command)))}"
+            )
+        if np.any(np.abs(command) > 1.0):
+            index = int(np.argmax(np.abs(command)))
+            raise ValueError(f"action entries must lie in [-1, 1], got {command[index]} at index {index}")
+        return command
+
+    def _observe(self, collision: bool) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
+        assert self.field is not None and self.scene is not None
+        nearest = NearestObstacles(*nearest_obstacles_packed(self._q, *self.field.packed[:2]))
+        clearance = nearest.distance - self.potential_params.obstacles.rho0
+        min_clearance = float(clearance.min()) if clearance.size else float("inf")
+        sensed = np.minimum(clearance, self.sensing_range)
+        offsets = np.where((clearance <= self.sensing_range)[:, None], nearest.offset, 0.0)
+        achieved, desired = nearest.ee_position.astype(np.float32), self.scene.goal.astype(np.float32)
+        # From the float32 goals of the observation, so that compute_reward (HER) and is_success agree exactly.
+        distance = float(np.linalg.norm(achieved.astype(np.float64) - desired))
+        collided = bool(collision or min_clearance <= 0.0)
+        self._clearance = min_clearance
+        self._episode_min_clearance = min(self._episode_min_clearance, min_clearance)
+        observation = {
+            "observation": np.concatenate([self._q, self._last_step, nearest.ee_position, sensed, offsets.ravel()]).astype(
+                np.float32
+            ),
+            "achieved_goal": achieved,
+            "desired_goal": desired,
+        }
+        info = {
+            "is_success": bool(distance <= self.reward_params.tolerance),
+            "collision": collided,
+            "min_clearance": min_clearance,
+            "episode_min_clearance": self._episode_min_clearance,
+            "cost": float(min_clearance < self.reward_params.safety_margin),
+            "distance_to_goal": distance,
+        }
+        return observation, info

@@ -1,0 +1,120 @@
+"""The classical expert inside the environments, SB3's evaluator, and ``newtonpf eval``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v3 as iio
+import numpy as np
+import pytest
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from agents.cli import main
+from agents.evaluation import evaluate, oscillation_index, parse_env_kwargs
+from gym_newtonpf.expert import ControllerPolicy
+from gym_newtonpf.recording import record_episode, write_video
+
+
+def run(env: gym.Env, policy: ControllerPolicy, seed: int) -> dict[str, object]:
+    observation, info = env.reset(seed=seed)
+    for step in range(1000):
+        action, _ = policy.predict(observation, episode_start=np.array([step == 0]))
+        assert env.action_space.contains(action)
+        observation, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    return info
+
+
+def test_newton_expert_reaches_the_test2_goal_inside_the_env() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest2-v0")
+    info = run(env, ControllerPolicy(env, "newton"), seed=0)
+    assert info["is_success"] and not info["collision"]
+    env.close()
+
+
+@pytest.mark.parametrize("method", ["newton", "gradient", "momentum"])
+def test_sb3_evaluate_policy_scores_the_expert(method: str) -> None:
+    venv = make_vec_env("NewtonPF/PlanarReachTest2-v0", n_envs=2, seed=0)
+    policy = ControllerPolicy(venv, method)
+    rewards, lengths = evaluate_policy(policy, venv, n_eval_episodes=2, return_episode_rewards=True)  # type: ignore[arg-type]
+    assert len(rewards) == len(lengths) == 2
+    assert all(np.isfinite(rewards)) and all(length >= 1 for length in lengths)
+    venv.close()
+
+
+def test_expert_acts_in_a_gymnasium_vector_env() -> None:
+    envs = gym.make_vec("NewtonPF/PlanarReach-v0", num_envs=2, vectorization_mode="sync")
+    policy = ControllerPolicy(envs, "momentum")
+    observations, _ = envs.reset(seed=[5, 6])
+    actions, _ = policy.predict(observations, episode_start=np.array([True, True]))
+    assert actions.shape == (2, 15) and np.all(np.abs(actions) <= 1.0)
+    # Different scenes give different actions.
+    assert not np.allclose(actions[0], actions[1])
+    envs.close()
+
+
+def test_bad_method_raises() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest2-v0")
+    with pytest.raises(ValueError, match="method must be one of"):
+        ControllerPolicy(env, "rrt")
+    env.close()
+
+
+def test_oscillation_index_counts_reversals() -> None:
+    steady = np.ones((10, 3))
+    zigzag = np.array([[1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]] * 5)
+    assert oscillation_index(steady) == 0.0
+    assert oscillation_index(zigzag) == pytest.approx(2.0 / 3.0)
+    assert oscillation_index(np.zeros((1, 3))) == 0.0
+
+
+def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Path) -> None:
+    first = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=2, seed=11, progress=False)
+    second = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=2, seed=11, progress=False)
+    keys = {"env_id", "controller", "episodes", "seed", "success_rate", "collision_rate", "min_clearance", "mean_steps",
+            "mean_path_length", "oscillation_index", "step_time_us", "per_episode"}  # fmt: skip
+    assert keys <= set(first)
+    assert set(first["min_clearance"]) == {"mean", "p05", "min"} and set(first["step_time_us"]) == {"median", "p95"}
+    assert [e["seed"] for e in first["per_episode"]] == [11, 12]
+    strip = lambda s: [{k: v for k, v in e.items() if k != "median_step_time_us"} for e in s["per_episode"]]  # noqa: E731
+    assert strip(first) == strip(second)  # only the timings differ between runs
+
+
+def test_cli_eval_writes_a_comparison(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "eval.json"
+    code = main(["eval", "--env", "NewtonPF/PlanarReachTest2-v0", "--controller", "newton", "zero", "--episodes", "1",
+                 "--json", str(out), "--gif", str(tmp_path), "--quiet"])  # fmt: skip
+    assert code == 0
+    table = capsys.readouterr().out
+    assert "newton" in table and "zero" in table
+    document = json.loads(out.read_text())
+    assert [d["controller"] for d in document] == ["newton", "zero"]
+    assert document[0]["success_rate"] == 1.0 and document[1]["success_rate"] == 0.0
+    gifs = sorted(tmp_path.glob("*.gif"))
+    assert len(gifs) == 2 and iio.imread(gifs[0], index=0).ndim == 3
+
+
+def test_env_kwargs_parsing() -> None:
+    assert parse_env_kwargs(["n_obstacles=4", "difficulty=hard", "sensing_range=0.3"]) == {
+        "n_obstacles": 4,
+        "difficulty": "hard",
+        "sensing_range": 0.3,
+    }
+    with pytest.raises(ValueError, match="key=value"):
+        parse_env_kwargs(["n_obstacles"])
+
+
+def test_recording_writes_a_gif_and_rejects_bad_paths(tmp_path: Path) -> None:
+    env = gym.make("NewtonPF/PlanarReachTest2-v0", render_mode="rgb_array", render_width=96, render_height=96)
+    path = record_episode(env, ControllerPolicy(env, "newton"), seed=0, path=tmp_path / "episode.gif", every=5)
+    frames = iio.imread(path)
+    assert frames.shape[0] > 3 and frames.shape[1:] == (96, 96, 3)
+    with pytest.raises(ValueError, match=r"must end in \.gif or \.mp4"):
+        write_video([frames[0]], tmp_path / "episode.avi", fps=10)
+    with pytest.raises(ValueError, match="frames must not be empty"):
+        write_video([], tmp_path / "episode.gif", fps=10)
+    env.close()

@@ -1,0 +1,84 @@
+"""Damped-least-squares IK, the velocity damper and the per-link nearest-obstacle query."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import random_chain
+from controllers import DampingParams, NewtonController, PotentialField, forward_kinematics, planar_arm
+from controllers.damper import compute_damper_scale
+from controllers.ik import solve_ik
+from controllers.kinematics import compute_ee_jacobian
+from controllers.paper import PAPER_SETUP, TEST2
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_ik_reaches_reachable_goals(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    chain = random_chain(rng, 7) if seed % 2 else planar_arm(15)
+    goal = forward_kinematics(chain, rng.uniform(-1.0, 1.0, chain.n_joints)).ee_position
+    result = solve_ik(chain, goal, rng.uniform(-1.0, 1.0, chain.n_joints), tolerance=1e-6, max_iterations=2000)
+    assert result.reached and result.error <= 1e-6
+    np.testing.assert_allclose(forward_kinematics(chain, result.q).ee_position, goal, atol=1e-6)
+
+
+def test_one_ik_step_is_the_newton_step_without_obstacles(rng: np.random.Generator) -> None:
+    chain = planar_arm(15)
+    goal = np.array([0.5, 1.0, 0.0])
+    q = rng.uniform(-0.5, 0.5, 15)
+    newton = NewtonController(PotentialField(chain, goal), 0.5, damping=DampingParams(0.01, 0.01))
+    ik = solve_ik(chain, goal, q, damping=0.01, step_size=0.5, tolerance=1e-12, max_iterations=1)
+    np.testing.assert_allclose(ik.q - q, newton.compute_step(q).step, atol=1e-9)
+
+
+def test_ik_rejects_bad_input() -> None:
+    with pytest.raises(ValueError, match=r"step_size must lie in \(0, 1\]"):
+        solve_ik(planar_arm(3), np.zeros(3), np.zeros(3), step_size=1.5)
+    with pytest.raises(ValueError, match="damping must be > 0"):
+        solve_ik(planar_arm(3), np.zeros(3), np.zeros(3), damping=0.0)
+
+
+def gap_closing(field: PotentialField, q: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """First-order closing speed of every link-obstacle gap for ``step``, by finite differences of the distances."""
+    h = 1e-7
+    return -(field.compute_obstacle_distances(q + h * step) - field.compute_obstacle_distances(q - h * step)) / (2 * h)
+
+
+def test_damped_step_closes_at_most_the_fraction_of_every_gap(rng: np.random.Generator) -> None:
+    field = PAPER_SETUP.make_field(TEST2)
+    limited = 0
+    for _ in range(30):
+        q = rng.normal(scale=0.1, size=15)
+        if field.evaluate(q, with_gradient=False).violation is not None:
+            continue
+        step = rng.normal(scale=0.05, size=15)
+        scale = compute_damper_scale(field, q, step, 0.5)
+        assert 0.0 < scale <= 1.0
+        gaps = field.compute_obstacle_distances(q) - field.params.obstacles.rho0
+        closing = gap_closing(field, q, scale * step)
+        assert np.all(closing <= 0.5 * gaps + 1e-6)
+        limited += scale < 1.0
+    assert limited > 0  # the damper acted in some cases
+
+
+def test_damper_leaves_slow_or_receding_steps_alone() -> None:
+    field = PAPER_SETUP.make_field(TEST2)
+    q = PAPER_SETUP.start_configuration()
+    assert compute_damper_scale(field, q, np.zeros(15)) == 1.0
+    assert compute_damper_scale(PotentialField(field.chain, field.goal), q, np.ones(15)) == 1.0  # no obstacles
+    with pytest.raises(ValueError, match=r"fraction must lie in \(0.0, 1.0\]"):
+        compute_damper_scale(field, q, np.zeros(15), 0.0)
+
+
+def test_nearest_obstacles_agree_with_the_distance_matrix(rng: np.random.Generator) -> None:
+    field = PAPER_SETUP.make_field(TEST2)
+    q = rng.normal(scale=0.2, size=15)
+    nearest = field.compute_nearest_obstacles(q)
+    distances = field.compute_obstacle_distances(q)
+    np.testing.assert_allclose(nearest.distance, distances.min(axis=1), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(nearest.offset, axis=1), np.abs(nearest.distance), atol=1e-12)
+    np.testing.assert_allclose(nearest.ee_position, forward_kinematics(field.chain, q).ee_position, atol=1e-12)
+    empty = PotentialField(field.chain, field.goal).compute_nearest_obstacles(q)
+    assert np.all(np.isinf(empty.distance)) and np.all(empty.offset == 0.0)
+    assert compute_ee_jacobian(field.chain, forward_kinematics(field.chain, q)).shape == (3, 15)
