@@ -13,14 +13,18 @@ a simulated or a real robot. The pieces, one per module:
   :mod:`~controllers.momentum`: the three controllers;
 * :mod:`~controllers.planner`, :mod:`~controllers.sweep`: iterate to the goal,
   certifying every step against the obstacles;
+* :mod:`~controllers.ik`, :mod:`~controllers.damper`: damped-least-squares IK
+  and the velocity damper of the per-tick controllers;
 * :mod:`~controllers.paper`: the paper's scenes and parameters.
 """
 
 from controllers.chain import SerialChain, planar_arm
 from controllers.controller import Controller, ControlStep, InCollisionError, StepDiagnostics
+from controllers.damper import compute_damper_scale
 from controllers.distance import Proximity, compute_proximity
 from controllers.field import FieldEvaluation, NearestObstacles, PotentialField, Violation
 from controllers.gradient import GradientController
+from controllers.ik import IKResult, solve_ik
 from controllers.kinematics import ChainPose, compute_point_jacobian, forward_kinematics
 from controllers.momentum import MomentumController
 from controllers.newton import DampingParams, NewtonController
@@ -39,6 +43,7 @@ __all__ = [
     "DampingParams",
     "FieldEvaluation",
     "GradientController",
+    "IKResult",
     "InCollisionError",
     "MomentumController",
     "NearestObstacles",
@@ -53,9 +58,11 @@ __all__ = [
     "Sphere",
     "StepDiagnostics",
     "Violation",
+    "compute_damper_scale",
     "compute_point_jacobian",
     "compute_proximity",
     "forward_kinematics",
     "plan",
     "planar_arm",
+    "solve_ik",
 ]

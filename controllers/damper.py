@@ -19,12 +19,13 @@ or away from obstacles is not limited. The per-tick controllers of
 
 from __future__ import annotations
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from controllers._jit import jit
 from controllers._validation import check_in_range
 from controllers.field import PotentialField, obstacle_query, unpack_model
-from controllers.kinematics import compute_chain_pose
+from controllers.kinematics import accumulate_point_jacobian, compute_chain_pose
 
 
 @jit
@@ -36,6 +37,7 @@ def damper_scale_kernel(q, step, model, kinds, rho0, fraction):  # type: ignore[
     origins, axes, _, segments, _ = compute_chain_pose(
         q, base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point
     )
+    jacobian = np.empty((3, n))
     scale = 1.0
     for i in range(n):
         start = (segments[i, 0, 0], segments[i, 0, 1], segments[i, 0, 2])
@@ -45,15 +47,13 @@ def damper_scale_kernel(q, step, model, kinds, rho0, fraction):  # type: ignore[
             gap = rho - rho0
             if gap <= 0.0:
                 return 0.0
-            # Velocity of the control point per unit step: sum_j dq_j a_j x (p - o_j) over the joints that move it.
+            # Velocity of the control point per unit of the step: its partial Jacobian times the step.
+            accumulate_point_jacobian(origins, axes, i, point, jacobian)
             vx = vy = vz = 0.0
             for j in range(i + 1):
-                dx = point[0] - origins[j, 0]
-                dy = point[1] - origins[j, 1]
-                dz = point[2] - origins[j, 2]
-                vx += step[j] * (axes[j, 1] * dz - axes[j, 2] * dy)
-                vy += step[j] * (axes[j, 2] * dx - axes[j, 0] * dz)
-                vz += step[j] * (axes[j, 0] * dy - axes[j, 1] * dx)
+                vx += jacobian[0, j] * step[j]
+                vy += jacobian[1, j] * step[j]
+                vz += jacobian[2, j] * step[j]
             approach = -(normal[0] * vx + normal[1] * vy + normal[2] * vz)
             if approach > fraction * gap:
                 scale = min(scale, fraction * gap / approach)

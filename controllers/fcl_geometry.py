@@ -65,7 +65,15 @@ def proximity_from_points(distance: float, on_link: NDArray[np.float64], on_obst
     return Proximity(float(distance), on_link, on_obstacle, normal)
 
 
-def compute_proximity_fcl(link: Capsule, obstacle: Obstacle) -> Proximity:
-    """Closest points between a capsule ``link`` and any ``obstacle``, by python-fcl."""
-    distance, on_link, on_obstacle = query_fcl(make_fcl_object(link), make_fcl_object(obstacle))
+def compute_proximity_fcl(link: Capsule, obstacle: Obstacle | fcl.CollisionObject) -> Proximity:
+    """Closest points between a capsule ``link`` and an obstacle, by python-fcl.
+
+    Args:
+        link: The link.
+        obstacle: One of our shapes, or any ``fcl.CollisionObject`` placed in the
+            world (a cylinder, a convex hull, a triangle mesh...): the route for
+            shapes that have no closed form here.
+    """
+    target = obstacle if isinstance(obstacle, fcl.CollisionObject) else make_fcl_object(obstacle)
+    distance, on_link, on_obstacle = query_fcl(make_fcl_object(link), target)
     return proximity_from_points(distance, on_link, on_obstacle)

@@ -173,14 +173,6 @@ class BulletSim:
         """Teleport a body (used for the goal marker)."""
         self.client.resetBasePositionAndOrientation(self._bodies[name], np.asarray(position).tolist(), (0.0, 0.0, 0.0, 1.0))
 
-    def body_names(self) -> list[str]:
-        """Names of the bodies in the world."""
-        return list(self._bodies)
-
-    def body_id(self, name: str) -> int:
-        """PyBullet's unique id of a named body."""
-        return self._bodies[name]
-
     # -- the arm ----------------------------------------------------------------
 
     def reset_joint_angles(self, q: NDArray[np.float64], name: str = "arm") -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcl
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -93,6 +94,30 @@ def test_proximity_is_self_consistent(rng: np.random.Generator, kind: str) -> No
         p = compute_proximity(link, obstacle)  # type: ignore[arg-type]
         np.testing.assert_allclose(p.point_on_link - p.point_on_obstacle, p.distance * p.normal, atol=1e-12)
         assert np.linalg.norm(p.normal) == pytest.approx(1.0)
+
+
+def test_fcl_answers_for_general_shapes(rng: np.random.Generator) -> None:
+    """A box given to fcl as a convex hull (a general shape) agrees with our closed-form box."""
+    for link, box in separated_pairs(rng, "box", 50, link_radius=0.0):
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * box.half_extents
+        vertices = corners @ box.rotation.T + box.center
+        faces = [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+        hull = fcl.Convex(vertices, len(faces), np.hstack([np.full((len(faces), 1), 3), faces]).ravel())
+        theirs = compute_proximity_fcl(link, fcl.CollisionObject(hull, fcl.Transform()))
+        assert theirs.distance == pytest.approx(compute_proximity(link, box).distance, abs=1e-6)
 
 
 def test_overlap_gives_the_penetration_depth() -> None:
