@@ -39,8 +39,8 @@ import numpy as np
 
 from controllers.chain import SerialChain
 from controllers.field import PotentialField
-from controllers.ik import solve_ik
-from controllers.kinematics import forward_kinematics
+from controllers.ik import solve_ik_kernel
+from controllers.kinematics import chain_arrays, forward_kinematics
 from controllers.potentials.params import PotentialParams
 from controllers.shapes import Sphere
 from gym_newtonpf.scenes import Scene
@@ -198,9 +198,12 @@ def _placeable(
 def _reachable_without_collision(rng: np.random.Generator, chain: SerialChain, scene: Scene, params: PotentialParams) -> bool:
     """Multi-start IK: damped least squares to the goal (no obstacles), then a collision check of the solution."""
     cluttered = PotentialField(chain, scene.goal, scene.obstacles, params)
-    # Starts from gently to strongly curled, so that both kinds of solution are tried.
+    arrays = chain_arrays(chain)
+    # Starts from gently to strongly curled, so that both kinds of solution are tried. The compiled IK loop is
+    # called directly: every argument is already checked, and this runs at every reset.
     for spread in np.linspace(0.05, 0.8, IK_STARTS):
-        solution = solve_ik(chain, scene.goal, rng.normal(scale=spread, size=chain.n_joints), tolerance=0.01)
-        if solution.reached and cluttered.evaluate(solution.q, with_gradient=False).violation is None:
+        q0 = rng.normal(scale=spread, size=chain.n_joints)
+        q, _, error = solve_ik_kernel(q0, *arrays, scene.goal, 0.01, 0.5, 0.01, 200)
+        if error <= 0.01 and cluttered.evaluate(q, with_gradient=False).violation is None:
             return True
     return False
