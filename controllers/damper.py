@@ -24,19 +24,15 @@ from numpy.typing import ArrayLike
 
 from controllers._jit import jit
 from controllers._validation import check_in_range
-from controllers.field import PotentialField, obstacle_query, unpack_model
-from controllers.kinematics import accumulate_point_jacobian, compute_chain_pose
+from controllers.field import PotentialField, obstacle_query, pose_packed
+from controllers.kinematics import accumulate_point_jacobian
 
 
 @jit
 def damper_scale_kernel(q, step, model, kinds, rho0, fraction):  # type: ignore[no-untyped-def]
     """Largest scale in (0, 1] of ``step`` allowed by the damper (0 if a gap is already closed)."""
     n = q.shape[0]
-    (base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point, link_radii,
-     _, _, parameters) = unpack_model(model, n, kinds.shape[0])  # fmt: skip
-    origins, axes, _, segments, _ = compute_chain_pose(
-        q, base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point
-    )
+    origins, axes, segments, _, link_radii, parameters = pose_packed(q, model, kinds)
     jacobian = np.empty((3, n))
     scale = 1.0
     for i in range(n):

@@ -376,15 +376,22 @@ def evaluate_packed(q, model, kinds, settings, with_gradient, with_hessian):  # 
     )
 
 
+@jit_inline
+def pose_packed(q, model, kinds):  # type: ignore[no-untyped-def]
+    """Forward kinematics on the packed model: ``(origins, axes, segments, ee, link_radii, obstacle_parameters)``."""
+    (base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point, link_radii,
+     _, _, parameters) = unpack_model(model, q.shape[0], kinds.shape[0])  # fmt: skip
+    origins, axes, _, segments, ee = compute_chain_pose(
+        q, base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point
+    )
+    return origins, axes, segments, ee, link_radii, parameters
+
+
 @jit
 def obstacle_distances_packed(q, model, kinds):  # type: ignore[no-untyped-def]
     """``(n, m)`` signed distance of every link to every obstacle [m], on the packed model."""
     n = q.shape[0]
-    (base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point, link_radii,
-     _, _, parameters) = unpack_model(model, n, kinds.shape[0])  # fmt: skip
-    _, _, _, segments, _ = compute_chain_pose(
-        q, base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point
-    )
+    _, _, segments, _, link_radii, parameters = pose_packed(q, model, kinds)
     distances = np.empty((n, kinds.shape[0]))
     for i in range(n):
         start = (segments[i, 0, 0], segments[i, 0, 1], segments[i, 0, 2])
@@ -398,11 +405,7 @@ def obstacle_distances_packed(q, model, kinds):  # type: ignore[no-untyped-def]
 def nearest_obstacles_packed(q, model, kinds):  # type: ignore[no-untyped-def]
     """Per link, the distance to its nearest obstacle and the vector to it (:meth:`PotentialField.compute_nearest_obstacles`)."""
     n = q.shape[0]
-    (base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point, link_radii,
-     _, _, parameters) = unpack_model(model, n, kinds.shape[0])  # fmt: skip
-    _, _, _, segments, ee = compute_chain_pose(
-        q, base_position, base_rotation, joint_positions, joint_rotations, joint_axes, link_segments, ee_point
-    )
+    _, _, segments, ee, link_radii, parameters = pose_packed(q, model, kinds)
     distances = np.full(n, np.inf)
     offsets = np.zeros((n, 3))
     for i in range(n):
