@@ -36,7 +36,16 @@ def _eval(args: argparse.Namespace) -> int:
     summaries = []
     for controller in args.controller:
         summaries.append(
-            evaluate(args.env, controller, args.episodes, args.seed, kwargs, gif_dir=args.gif, progress=not args.quiet)
+            evaluate(
+                args.env,
+                controller,
+                args.episodes,
+                args.seed,
+                kwargs,
+                gif_dir=args.gif,
+                progress=not args.quiet,
+                lookahead=args.lookahead,
+            )
         )
         if summaries[-1].get("interrupted"):
             break
@@ -68,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.set_defaults(handler=_reproduce)
 
     from agents.evaluation import CONTROLLERS
+    from gym_newtonpf.expert import DEFAULT_LOOKAHEAD
 
     evaluation = commands.add_parser(
         "eval",
@@ -82,6 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--episodes", type=int, default=100, help="episodes per controller (default: 100)")
     evaluation.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
     evaluation.add_argument("--env-kwargs", nargs="*", default=[], metavar="K=V", help="extra gym.make keyword arguments")
+    evaluation.add_argument(
+        "--lookahead",
+        type=int,
+        default=DEFAULT_LOOKAHEAD,
+        help=f"waypoints the controllers may try in their model per episode; 0 = plain reactive (default: {DEFAULT_LOOKAHEAD})",
+    )
     evaluation.add_argument("--json", type=Path, help="write the summary (a list for several controllers)")
     evaluation.add_argument("--gif", type=Path, help="folder for a GIF of each controller's first episode")
     evaluation.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -9,11 +9,23 @@ policy's decision time per step; the summary has the form::
      "min_clearance": {"mean", "p05", "min"}, "mean_steps", "mean_path_length",
      "oscillation_index", "step_time_us": {"median", "p95"}, "per_episode": [...]}
 
+plus ``"lookahead"``, ``"plan_time_ms": {"median", "max"}`` and ``"routes"``
+(episodes per route kind; ``null`` without lookahead), described below.
+
 **Oscillation index.** The sign flips of every joint's measured step
 :math:`q_{t+1} - q_t` along an episode (steps under 1e-6 rad are ignored), summed
 over the joints and divided by the number of chances to flip,
 :math:`n (T - 1)` for :math:`T` steps: 0 for motion that never reverses, 1 if
 every joint reverses at every tick. The reported figure is the mean over episodes.
+
+**Lookahead.** The controllers plan once per episode in their own model and may
+pass a waypoint first (:mod:`gym_newtonpf.expert`); ``lookahead`` (default
+:data:`~gym_newtonpf.expert.DEFAULT_LOOKAHEAD`) is how many waypoints they may
+try, 0 for the plain reactive controllers. Each episode records its ``route``:
+``"direct"``, ``"waypoint"``, or ``"none found"`` (then it runs the direct
+route); it is ``null`` for ``zero``, ``random`` and ``lookahead=0``. That
+planning happens in the first step's ``predict``, so it shows in the p95 step time
+and in ``plan_time_ms``, not in the median.
 """
 
 from __future__ import annotations
@@ -31,7 +43,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 import gym_newtonpf  # noqa: F401  (registers the ids)
-from gym_newtonpf.expert import METHODS, ControllerPolicy
+from gym_newtonpf.expert import DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
 from gym_newtonpf.recording import record_episode
 
 CONTROLLERS = (*METHODS, "zero", "random")
@@ -65,10 +77,10 @@ class RandomPolicy:
         return self.rng.uniform(low, high).astype(np.float32), state
 
 
-def make_policy(name: str, env: Any, seed: int) -> Any:
-    """The policy called ``name`` (one of :data:`CONTROLLERS`) acting in ``env``."""
+def make_policy(name: str, env: Any, seed: int, lookahead: int = DEFAULT_LOOKAHEAD) -> Any:
+    """The policy called ``name`` (one of :data:`CONTROLLERS`) acting in ``env``; ``lookahead`` applies to the controllers."""
     if name in METHODS:
-        return ControllerPolicy(env, name)
+        return ControllerPolicy(env, name, lookahead=lookahead, seed=seed)
     if name == "zero":
         return ZeroPolicy(env)
     if name == "random":
@@ -98,6 +110,7 @@ class EpisodeRecord:
     oscillation_index: float
     final_distance: float
     step_times_us: list[float]
+    route: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         record = {k: v for k, v in self.__dict__.items() if k != "step_times_us"}
@@ -117,10 +130,13 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
     n = env.unwrapped.chain.n_joints  # type: ignore[attr-defined]
     ee = np.asarray(observation["achieved_goal"], dtype=np.float64)
     path_length, steps = 0.0, 0
+    route: str | None = None
     while True:
         start = time.perf_counter()
         action, _ = policy.predict(observation, episode_start=np.array([steps == 0]), deterministic=True)
         times.append(1e6 * (time.perf_counter() - start))
+        if steps == 0:
+            route = _route_name(policy)
         observation, _, terminated, truncated, info = env.step(action)
         steps += 1
         joint_steps.append(np.asarray(observation["observation"][n : 2 * n], dtype=np.float64))
@@ -139,18 +155,33 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
         oscillation_index=oscillation_index(np.array(joint_steps)),
         final_distance=float(info["distance_to_goal"]),
         step_times_us=times,
+        route=route,
     )
 
 
-def summarise(env_id: str, controller: str, seed: int, records: Sequence[EpisodeRecord]) -> dict[str, Any]:
-    """The summary document of :func:`evaluate` (module docstring)."""
+def _route_name(policy: Any) -> str | None:
+    routes = getattr(policy, "routes", None)
+    if not routes or routes[0] is None:
+        return None
+    if not routes[0].found:
+        return "none found"
+    return "direct" if routes[0].waypoint is None else "waypoint"
+
+
+def summarise(
+    env_id: str, controller: str, seed: int, records: Sequence[EpisodeRecord], lookahead: int | None = None
+) -> dict[str, Any]:
+    """The summary document of :func:`evaluate` (module docstring); ``lookahead`` is ``None`` for non-controllers."""
     clearances = np.array([r.min_clearance for r in records if np.isfinite(r.min_clearance)])
     times = np.concatenate([r.step_times_us for r in records]) if records else np.zeros(0)
+    # The first predict of an episode includes the lookahead's planning.
+    first = np.array([r.step_times_us[0] / 1e3 for r in records if r.route is not None])
     return {
         "env_id": env_id,
         "controller": controller,
         "episodes": len(records),
         "seed": seed,
+        "lookahead": lookahead,
         "success_rate": float(np.mean([r.success for r in records])),
         "collision_rate": float(np.mean([r.collision for r in records])),
         "min_clearance": {
@@ -162,6 +193,10 @@ def summarise(env_id: str, controller: str, seed: int, records: Sequence[Episode
         "mean_path_length": float(np.mean([r.path_length for r in records])),
         "oscillation_index": float(np.mean([r.oscillation_index for r in records])),
         "step_time_us": {"median": float(np.median(times)), "p95": float(np.percentile(times, 95))},
+        "plan_time_ms": {"median": float(np.median(first)), "max": float(np.max(first))} if first.size else None,
+        "routes": {name: sum(r.route == name for r in records) for name in ("direct", "waypoint", "none found")}
+        if lookahead
+        else None,
         "per_episode": [r.to_json() for r in records],
     }
 
@@ -175,18 +210,21 @@ def evaluate(
     gif_dir: Path | None = None,
     progress: bool = True,
     on_episode: Callable[[EpisodeRecord], None] | None = None,
+    lookahead: int = DEFAULT_LOOKAHEAD,
 ) -> dict[str, Any]:
     """Evaluate ``controller`` on ``episodes`` episodes of ``env_id``, episode ``i`` seeded ``seed + i``.
 
     With ``gif_dir``, the first episode is also written as a GIF (rendered in a
     second env, so that rendering never slows the timed steps). Interrupted with
     Ctrl-C, it returns the summary of the finished episodes, marked ``"interrupted"``.
+    ``lookahead`` is passed to the controllers (:class:`~gym_newtonpf.expert.ControllerPolicy`).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     kwargs = dict(env_kwargs or {})
     env = gym.make(env_id, **kwargs)
-    policy = make_policy(controller, env, seed)
+    policy = make_policy(controller, env, seed, lookahead)
+    reported_lookahead = lookahead if controller in METHODS else None
     records: list[EpisodeRecord] = []
     interrupted = False
     try:
@@ -203,28 +241,28 @@ def evaluate(
     if not records:
         raise KeyboardInterrupt
     if interrupted:
-        return {**summarise(env_id, controller, seed, records), "interrupted": True}
+        return {**summarise(env_id, controller, seed, records, reported_lookahead), "interrupted": True}
     if gif_dir is not None:
         render_env = gym.make(env_id, render_mode="rgb_array", **kwargs)
         try:
             name = env_id.replace("/", "_")
             record_episode(
                 render_env,
-                make_policy(controller, render_env, seed),
+                make_policy(controller, render_env, seed, lookahead),
                 seed,
                 gif_dir / f"{name}_{controller}_seed{seed}.gif",
                 every=2,
             )
         finally:
             render_env.close()
-    return summarise(env_id, controller, seed, records)
+    return summarise(env_id, controller, seed, records, reported_lookahead)
 
 
 def format_table(summaries: Sequence[dict[str, Any]]) -> str:
     """A plain-text comparison table, one row per controller."""
     header = (
         f"{'controller':<10} {'success':>8} {'collision':>9} {'min clear [m]':>14} {'steps':>7} "
-        f"{'path [m]':>9} {'oscillation':>11} {'step [us]':>10}"
+        f"{'path [m]':>9} {'oscillation':>11} {'step [us]':>10} {'via waypoint':>12}"
     )
     rows = [header, "-" * len(header)]
     for s in summaries:
@@ -232,7 +270,8 @@ def format_table(summaries: Sequence[dict[str, Any]]) -> str:
         rows.append(
             f"{s['controller']:<10} {s['success_rate']:>8.0%} {s['collision_rate']:>9.0%} "
             f"{(f'{clearance:.4f}' if clearance is not None else '-'):>14} {s['mean_steps']:>7.1f} "
-            f"{s['mean_path_length']:>9.2f} {s['oscillation_index']:>11.3f} {s['step_time_us']['median']:>10.0f}"
+            f"{s['mean_path_length']:>9.2f} {s['oscillation_index']:>11.3f} {s['step_time_us']['median']:>10.0f} "
+            f"{(str(s['routes']['waypoint']) if s['lookahead'] else '-'):>12}"
         )
     return "\n".join(rows)
 

@@ -15,9 +15,14 @@ a simulated or a real robot. The pieces, one per module:
   certifying every step against the obstacles;
 * :mod:`~controllers.ik`, :mod:`~controllers.damper`: damped-least-squares IK
   and the velocity damper of the per-tick controllers;
+* :mod:`~controllers.bounded`, :mod:`~controllers.waypoint`,
+  :mod:`~controllers.lookahead`: a controller bounded to one control tick, a
+  detour through a waypoint, and the model lookahead that picks one to escape
+  a local minimum;
 * :mod:`~controllers.paper`: the paper's scenes and parameters.
 """
 
+from controllers.bounded import BoundedController
 from controllers.chain import SerialChain, planar_arm
 from controllers.controller import Controller, ControlStep, InCollisionError, StepDiagnostics
 from controllers.damper import compute_damper_scale
@@ -26,15 +31,18 @@ from controllers.field import FieldEvaluation, NearestObstacles, PotentialField,
 from controllers.gradient import GradientController
 from controllers.ik import IKResult, solve_ik
 from controllers.kinematics import ChainPose, compute_point_jacobian, forward_kinematics
+from controllers.lookahead import Route, choose_route, sample_waypoints
 from controllers.momentum import MomentumController
 from controllers.newton import DampingParams, NewtonController
 from controllers.planner import GOAL_TOLERANCE, PlanResult, plan
 from controllers.potentials import AttractionParams, PotentialParams, RepulsionParams
 from controllers.shapes import Box, Capsule, Obstacle, Sphere
+from controllers.waypoint import WaypointController
 
 __all__ = [
     "GOAL_TOLERANCE",
     "AttractionParams",
+    "BoundedController",
     "Box",
     "Capsule",
     "ChainPose",
@@ -54,15 +62,19 @@ __all__ = [
     "PotentialParams",
     "Proximity",
     "RepulsionParams",
+    "Route",
     "SerialChain",
     "Sphere",
     "StepDiagnostics",
     "Violation",
+    "WaypointController",
+    "choose_route",
     "compute_damper_scale",
     "compute_point_jacobian",
     "compute_proximity",
     "forward_kinematics",
     "plan",
     "planar_arm",
+    "sample_waypoints",
     "solve_ik",
 ]

@@ -36,6 +36,37 @@ def test_newton_expert_reaches_the_test2_goal_inside_the_env() -> None:
     env.close()
 
 
+def test_newton_expert_reaches_the_test1_goal_inside_the_env_by_a_waypoint() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest1-v0")
+    policy = ControllerPolicy(env, "newton")
+    info = run(env, policy, seed=0)
+    assert info["is_success"] and not info["collision"]
+    route = policy.routes[0]
+    assert route is not None and route.found and route.waypoint is not None
+    env.close()
+
+
+def test_the_expert_with_lookahead_is_deterministic_and_checks_its_arguments() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest1-v0")
+    actions = []
+    for _ in range(2):
+        policy = ControllerPolicy(env, "newton", seed=3)
+        observation, _ = env.reset(seed=0)
+        episode = []
+        for step in range(30):
+            action, _ = policy.predict(observation, episode_start=np.array([step == 0]))
+            episode.append(action)
+            observation, *_ = env.step(action)
+        actions.append(np.array(episode))
+    np.testing.assert_array_equal(actions[0], actions[1])
+    assert ControllerPolicy(env, "newton").horizon == 300  # the registered max_episode_steps
+    with pytest.raises(ValueError, match="lookahead"):
+        ControllerPolicy(env, "newton", lookahead=-1)
+    with pytest.raises(ValueError, match="horizon"):
+        ControllerPolicy(env, "newton", horizon=0)
+    env.close()
+
+
 @pytest.mark.parametrize("method", ["newton", "gradient", "momentum"])
 def test_sb3_evaluate_policy_scores_the_expert(method: str) -> None:
     venv = make_vec_env("NewtonPF/PlanarReachTest2-v0", n_envs=2, seed=0)
@@ -76,10 +107,16 @@ def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Pa
     first = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=2, seed=11, progress=False)
     second = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=2, seed=11, progress=False)
     keys = {"env_id", "controller", "episodes", "seed", "success_rate", "collision_rate", "min_clearance", "mean_steps",
-            "mean_path_length", "oscillation_index", "step_time_us", "per_episode"}  # fmt: skip
+            "mean_path_length", "oscillation_index", "step_time_us", "per_episode",
+            "lookahead", "plan_time_ms", "routes"}  # fmt: skip
     assert keys <= set(first)
+    assert first["lookahead"] == 16 and sum(first["routes"].values()) == 2
+    assert all(e["route"] in ("direct", "waypoint", "none found") for e in first["per_episode"])
     assert set(first["min_clearance"]) == {"mean", "p05", "min"} and set(first["step_time_us"]) == {"median", "p95"}
     assert [e["seed"] for e in first["per_episode"]] == [11, 12]
+    plain = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=1, seed=11, progress=False, lookahead=0)
+    assert plain["lookahead"] == 0 and plain["plan_time_ms"] is None and plain["routes"] is None
+    assert plain["per_episode"][0]["route"] is None
     strip = lambda s: [{k: v for k, v in e.items() if k != "median_step_time_us"} for e in s["per_episode"]]  # noqa: E731
     assert strip(first) == strip(second)  # only the timings differ between runs
 
@@ -93,6 +130,7 @@ def test_cli_eval_writes_a_comparison(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "newton" in table and "zero" in table
     document = json.loads(out.read_text())
     assert [d["controller"] for d in document] == ["newton", "zero"]
+    assert document[0]["lookahead"] == 16 and document[1]["lookahead"] is None
     assert document[0]["success_rate"] == 1.0 and document[1]["success_rate"] == 0.0
     gifs = sorted(tmp_path.glob("*.gif"))
     assert len(gifs) == 2 and iio.imread(gifs[0], index=0).ndim == 3

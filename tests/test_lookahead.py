@@ -1,0 +1,149 @@
+"""The per-tick step rule (BoundedController), the waypoint controller and the lookahead that chooses a route."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers import PotentialField, forward_kinematics, plan, planar_arm
+from controllers.bounded import BoundedController
+from controllers.damper import compute_damper_scale
+from controllers.lookahead import REACH_FRACTION, choose_route, sample_waypoints
+from controllers.newton import NewtonController
+from controllers.paper import PAPER_SETUP, TEST1, TEST2
+from controllers.waypoint import WaypointController
+
+MAX_STEP = 0.02
+
+
+def paper_field(scene=TEST2, link_radius: float = 0.01) -> PotentialField:  # type: ignore[no-untyped-def]
+    """A paper scene with the environments' arm (capsule links of radius ``link_radius``)."""
+    chain = planar_arm(15, 0.2, link_radius)
+    goal = np.array([*scene.goal, 0.0])
+    return PotentialField(chain, goal, PAPER_SETUP.make_obstacles(scene), PAPER_SETUP.potential_params)
+
+
+def bounded_newton(field: PotentialField) -> BoundedController:
+    return BoundedController(NewtonController(field, 1.0), MAX_STEP, 0.5)
+
+
+def test_bounded_step_is_the_inner_step_capped_then_damped(rng: np.random.Generator) -> None:
+    field = paper_field()
+    inner = NewtonController(field, 1.0)
+    bounded = BoundedController(NewtonController(field, 1.0), MAX_STEP, 0.5)
+    # Configurations along the arm's way to Test 2's goal (near obstacles, where the damper acts) and random ones.
+    path = plan(bounded, np.zeros(15), max_iterations=300).path
+    states = [*path, *(path[-1] + rng.normal(scale=0.05, size=(20, 15)))]
+    capped_any = damped_any = False
+    for q in states:
+        if field.evaluate(q, with_gradient=False).violation is not None:
+            continue
+        raw = inner.compute_step(q).step
+        step = bounded.compute_step(q).step
+        cap = min(1.0, MAX_STEP / np.abs(raw).max())
+        damper = compute_damper_scale(field, q, raw * cap, 0.5)
+        np.testing.assert_allclose(step, raw * cap * damper, rtol=1e-12, atol=1e-15)
+        assert np.abs(step).max() <= MAX_STEP * (1 + 1e-12)
+        if damper > 0:  # the direction is kept
+            assert np.dot(step, raw) / (np.linalg.norm(step) * np.linalg.norm(raw)) == pytest.approx(1.0, abs=1e-12)
+        capped_any |= cap < 1.0
+        damped_any |= damper < 1.0
+    assert capped_any and damped_any
+
+
+def test_bounded_controller_rejects_bad_arguments() -> None:
+    inner = NewtonController(paper_field(), 1.0)
+    with pytest.raises(ValueError, match="max_joint_step"):
+        BoundedController(inner, 0.0)
+    with pytest.raises(ValueError, match="damper_fraction"):
+        BoundedController(inner, MAX_STEP, 1.5)
+    with pytest.raises(ValueError, match="inner must be a Controller"):
+        BoundedController("newton", MAX_STEP)  # type: ignore[arg-type]
+
+
+def test_waypoint_controller_heads_for_the_waypoint_then_the_goal() -> None:
+    field = paper_field()
+    q0 = np.zeros(15)
+    waypoint = np.array([-1.0, 1.5, 0.0])
+    controller = WaypointController(field, waypoint, bounded_newton, switch_radius=0.1, max_waypoint_steps=2)
+    to_waypoint = bounded_newton(field.with_goal(waypoint))
+    to_goal = bounded_newton(field)
+
+    first = controller.compute_step(q0)
+    np.testing.assert_allclose(first.step, to_waypoint.compute_step(q0).step)
+    # The diagnostics measure the distance to the real goal, so a planner stops only there.
+    ee = forward_kinematics(field.chain, q0).ee_position
+    assert first.diagnostics.distance_to_goal == pytest.approx(np.linalg.norm(ee - field.goal), abs=1e-12)
+    assert controller.heading_to_waypoint
+    controller.compute_step(q0)
+    # After max_waypoint_steps the goal phase begins.
+    np.testing.assert_allclose(controller.compute_step(q0).step, to_goal.compute_step(q0).step)
+    assert not controller.heading_to_waypoint
+    controller.reset()
+    assert controller.heading_to_waypoint
+    np.testing.assert_allclose(controller.compute_step(q0).step, first.step)
+
+
+def test_waypoint_controller_switches_inside_the_switch_radius() -> None:
+    field = paper_field()
+    q0 = np.zeros(15)
+    ee = forward_kinematics(field.chain, q0).ee_position
+    controller = WaypointController(field, ee + np.array([0.05, 0.0, 0.0]), bounded_newton, switch_radius=0.1)
+    np.testing.assert_allclose(controller.compute_step(q0).step, bounded_newton(field).compute_step(q0).step)
+    assert not controller.heading_to_waypoint
+    with pytest.raises(ValueError, match="waypoint must have shape"):
+        WaypointController(field, [1.0, 2.0], bounded_newton)
+    with pytest.raises(ValueError, match="switch_radius"):
+        WaypointController(field, ee, bounded_newton, switch_radius=-1.0)
+
+
+def test_waypoints_are_seeded_reachable_in_the_plane_and_outside_every_influence_zone() -> None:
+    field = paper_field(TEST1)
+    first = sample_waypoints(field, 50, np.random.default_rng(3))
+    again = sample_waypoints(field, 50, np.random.default_rng(3))
+    other = sample_waypoints(field, 50, np.random.default_rng(4))
+    np.testing.assert_array_equal(first, again)
+    assert not np.allclose(first, other)
+    assert first.shape == (50, 3)
+    np.testing.assert_array_equal(first[:, 2], 0.0)  # the planar arm's plane
+    assert np.all(np.linalg.norm(first[:, :2], axis=1) <= REACH_FRACTION * 15 * 0.2)
+    # Checked against the circles' closed form, not the distance module that chose them.
+    rho1 = field.params.obstacles.rho1
+    for center in TEST1.obstacle_centers:
+        assert np.all(np.linalg.norm(first[:, :2] - np.array(center), axis=1) - PAPER_SETUP.obstacle_radius > rho1)
+    assert sample_waypoints(field, 0, np.random.default_rng(0)).shape == (0, 3)
+    with pytest.raises(ValueError, match="count"):
+        sample_waypoints(field, -1, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="rng"):
+        sample_waypoints(field, 1, 0)  # type: ignore[arg-type]
+
+
+def test_the_direct_route_is_kept_when_it_reaches_the_goal() -> None:
+    field = paper_field(TEST2)
+    route = choose_route(bounded_newton, field, np.zeros(15), np.random.default_rng(0), n_waypoints=4)
+    assert route.found and route.waypoint is None and route.candidates_tried == 1
+    assert route.prediction.reached and not route.prediction.collided
+
+
+def test_a_waypoint_route_gets_out_of_test1s_local_minimum_and_its_prediction_replays() -> None:
+    field = paper_field(TEST1)
+    q0 = np.zeros(15)
+    direct = plan(bounded_newton(field), q0, max_iterations=300)
+    assert not direct.reached  # the reactive controller stalls: what the lookahead is for
+    route = choose_route(bounded_newton, field, q0, np.random.default_rng(0), n_waypoints=16, horizon=300)
+    assert route.found and route.waypoint is not None and route.candidates_tried >= 2
+    assert route.prediction.reached and not route.prediction.collided
+    # The returned controller is reset: running it again gives the predicted path.
+    replay = plan(route.controller, q0, max_iterations=300)
+    assert replay.reached and replay.iterations == route.prediction.iterations
+    np.testing.assert_allclose(replay.path, route.prediction.path)
+
+
+def test_choose_route_without_a_way_out_returns_the_direct_route() -> None:
+    field = paper_field(TEST1)
+    route = choose_route(bounded_newton, field, np.zeros(15), np.random.default_rng(0), n_waypoints=0, horizon=300)
+    assert not route.found and route.waypoint is None and route.candidates_tried == 1
+    with pytest.raises(ValueError, match="horizon"):
+        choose_route(bounded_newton, field, np.zeros(15), np.random.default_rng(0), horizon=0)
+    with pytest.raises(ValueError, match="n_waypoints"):
+        choose_route(bounded_newton, field, np.zeros(15), np.random.default_rng(0), n_waypoints=-2)
