@@ -9,7 +9,7 @@ policy's decision time per step; the summary has the form::
      "min_clearance": {"mean", "p05", "min"}, "mean_steps", "mean_path_length",
      "oscillation_index", "step_time_us": {"median", "p95"}, "per_episode": [...]}
 
-plus ``"lookahead"``, ``"plan_time_ms": {"median", "max"}`` and ``"routes"``
+plus ``"lookahead"``, ``"plan_time_ms": {"median", "p95"}``, ``"routes"`` and ``"replans"``
 (episodes per route kind; ``null`` without lookahead), described below.
 
 **Oscillation index.** The sign flips of every joint's measured step
@@ -18,14 +18,16 @@ over the joints and divided by the number of chances to flip,
 :math:`n (T - 1)` for :math:`T` steps: 0 for motion that never reverses, 1 if
 every joint reverses at every tick. The reported figure is the mean over episodes.
 
-**Lookahead.** The controllers plan once per episode in their own model and may
+**Lookahead.** The controllers plan at the start of each episode in their own model and may
 pass a waypoint first (:mod:`gym_newtonpf.expert`); ``lookahead`` (default
 :data:`~gym_newtonpf.expert.DEFAULT_LOOKAHEAD`) is how many waypoints they may
 try, 0 for the plain reactive controllers. Each episode records its ``route``:
 ``"direct"``, ``"waypoint"``, or ``"none found"`` (then it runs the direct
-route); it is ``null`` for ``zero``, ``random`` and ``lookahead=0``. That
-planning happens in the first step's ``predict``, so it shows in the p95 step time
-and in ``plan_time_ms``, not in the median.
+route); it is ``null`` for ``zero``, ``random`` and ``lookahead=0``; ``replans``
+counts how often the episode was planned again after the arm left the predicted
+path (the summary's ``replans`` sums them). The first plan happens in the first
+step's ``predict`` (``plan_time_ms``), a re-plan in a later one; both show in
+the p95 step time, not in the median.
 """
 
 from __future__ import annotations
@@ -111,6 +113,7 @@ class EpisodeRecord:
     final_distance: float
     step_times_us: list[float]
     route: str | None = None
+    replans: int = 0
 
     def to_json(self) -> dict[str, Any]:
         record = {k: v for k, v in self.__dict__.items() if k != "step_times_us"}
@@ -156,6 +159,7 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
         final_distance=float(info["distance_to_goal"]),
         step_times_us=times,
         route=route,
+        replans=int(sum(getattr(policy, "replans", [0]))),
     )
 
 
@@ -193,10 +197,11 @@ def summarise(
         "mean_path_length": float(np.mean([r.path_length for r in records])),
         "oscillation_index": float(np.mean([r.oscillation_index for r in records])),
         "step_time_us": {"median": float(np.median(times)), "p95": float(np.percentile(times, 95))},
-        "plan_time_ms": {"median": float(np.median(first)), "max": float(np.max(first))} if first.size else None,
+        "plan_time_ms": {"median": float(np.median(first)), "p95": float(np.percentile(first, 95))} if first.size else None,
         "routes": {name: sum(r.route == name for r in records) for name in ("direct", "waypoint", "none found")}
         if lookahead
         else None,
+        "replans": sum(r.replans for r in records) if lookahead else None,
         "per_episode": [r.to_json() for r in records],
     }
 
@@ -221,6 +226,8 @@ def evaluate(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if isinstance(lookahead, bool) or not isinstance(lookahead, int) or lookahead < 0:
+        raise ValueError(f"lookahead must be an integer >= 0, got {lookahead!r}")
     kwargs = dict(env_kwargs or {})
     env = gym.make(env_id, **kwargs)
     policy = make_policy(controller, env, seed, lookahead)

@@ -14,10 +14,12 @@ before committing to it. :func:`choose_route`
 3. returns the first route predicted to reach the goal without collision, or
    the direct one when none is.
 
-The prediction is exact when the robot tracks the commanded steps, which the
-PyBullet environments do to about :math:`10^{-8}` rad; the chosen controller
-then runs closed-loop on the measured configuration, so small tracking errors
-do not accumulate. This is the classical randomised escape of potential-field
+The prediction holds as long as the robot executes the commanded steps. The
+chosen controller runs closed-loop on the measured configuration; small tracking
+or rounding errors die out under Newton's method but a heavy ball can amplify
+them, so a caller should compare the measured configuration with
+``Route.prediction.path`` and choose again when they part
+(:class:`gym_newtonpf.expert.ControllerPolicy` does). This is the classical randomised escape of potential-field
 planning (Barraquand and Latombe's randomized path planner) reduced to one
 choice per episode: which point to pass through first. Each candidate costs one
 model run, at most ``horizon`` controller steps.
@@ -67,9 +69,9 @@ def sample_waypoints(field: PotentialField, count: int, rng: np.random.Generator
     Each is uniform in the ball (the disc in the plane of motion, for a planar
     arm) of radius :data:`REACH_FRACTION` :math:`\\cdot L` around the first joint,
     :math:`L` the sum of the link lengths, and kept only if it lies outside every
-    obstacle's influence radius :math:`\\rho_1`, where the field's repulsion
-    vanishes. Draws are rejected at most ``100 * count`` times, so a crowded
-    scene can yield fewer.
+    obstacle's influence radius :math:`\\rho_1` (measured from the point itself,
+    not from a link around it). At most ``100 * count`` points are drawn, so a
+    crowded scene can yield fewer.
 
     Args:
         field: Gives the arm, the obstacles and :math:`\\rho_1`.
@@ -133,6 +135,8 @@ def choose_route(
         goal, and then the direct route is returned.
     """
     n_waypoints = check_positive_int("n_waypoints", n_waypoints, minimum=0)
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     horizon = check_positive_int("horizon", horizon)
     tolerance = check_positive("tolerance", tolerance)
     switch_radius = check_non_negative("switch_radius", switch_radius)

@@ -62,6 +62,8 @@ class WaypointController:
         self.waypoint = as_finite_array("waypoint", waypoint, (3,))
         self.switch_radius = check_non_negative("switch_radius", switch_radius)
         self.max_waypoint_steps = check_positive_int("max_waypoint_steps", max_waypoint_steps)
+        if not callable(make_controller):
+            raise ValueError(f"make_controller must be a callable field -> Controller, got {make_controller!r}")
         self._to_waypoint = make_controller(field.with_goal(self.waypoint))
         self._to_goal = make_controller(field)
         self._chain = chain_arrays(field.chain)

@@ -28,16 +28,27 @@ runs the bounded controller in its own model, from the episode's first
 observed configuration, for the episode's length
 (:func:`controllers.lookahead.choose_route`). If the model says it will not
 reach the goal (a local minimum of the potential), it tries up to ``K`` random
-waypoints, drawn from a generator seeded with ``seed`` anew for every episode,
+waypoints, drawn from a generator seeded with ``seed`` anew for every plan,
 and acts with the first that leads to the goal: the same controller, heading
 for the waypoint first. ``lookahead=0`` is the plain reactive controller.
 Either way every action comes from the controller on the measured
-configuration; the lookahead only chooses, once per episode, where to aim
-first. All methods get the same lookahead.
+configuration; the lookahead only chooses where to aim first. All methods get
+the same lookahead.
+
+The prediction and the robot part ways only by rounding (actions and
+observations are float32; PyBullet tracks targets to about :math:`10^{-8}` rad),
+which Newton's method damps and the heavy ball can amplify. When a joint is more
+than :data:`REPLAN_TOLERANCE` from the predicted path, the policy plans the rest
+of the episode again from where the arm is.
+
+**Episodes.** A new episode is recognised by the env's ``episode_count``
+(also through ``get_attr``), not by the scene, which the paper's tasks repeat
+exactly.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -65,6 +76,8 @@ DAMPER_FRACTION = 0.5
 DEFAULT_LOOKAHEAD = 16
 #: Horizon of the lookahead when the env has no registered ``max_episode_steps``.
 DEFAULT_HORIZON = 300
+#: A found route is planned again once a joint is this far from its predicted path [rad].
+REPLAN_TOLERANCE = 1e-3
 
 
 def make_expert_controller(method: str, field: PotentialField, step_size: float | None = None) -> Controller:
@@ -94,9 +107,6 @@ class ControllerPolicy:
         horizon: Steps per episode the lookahead plans for, >= 1; by default the
             env's registered ``max_episode_steps`` (:data:`DEFAULT_HORIZON` if none).
 
-    Attributes:
-        routes: Per environment, the :class:`~controllers.lookahead.Route` of
-            the current episode (``None`` without lookahead).
     """
 
     def __init__(
@@ -122,29 +132,39 @@ class ControllerPolicy:
         self.tolerance = float(base.reward_params.tolerance)
         self.n_joints = int(base.chain.n_joints)
         self.horizon = _registered_horizon(env, self._vectorised) if horizon is None else check_positive_int("horizon", horizon)
-        self._controllers: list[Controller | None] = []
-        self._fields: list[PotentialField | None] = []
-        self.routes: list[Route | None] = []
+        self._episodes: list[_Episode | None] = []
+
+    @property
+    def routes(self) -> list[Route | None]:
+        """Per environment, the current :class:`~controllers.lookahead.Route` (``None`` without lookahead)."""
+        return [None if episode is None else episode.route for episode in self._episodes]
+
+    @property
+    def replans(self) -> list[int]:
+        """Per environment, how often the current episode was planned again after leaving its predicted path."""
+        return [0 if episode is None else episode.replans for episode in self._episodes]
 
     def make_controller(self, field: PotentialField) -> BoundedController:
         """The controller as it acts on ``field``: the method, bounded to one tick and damped."""
         return BoundedController(make_expert_controller(self.method, field, self.step_size), self.max_joint_step, DAMPER_FRACTION)
 
-    def _current_fields(self) -> list[PotentialField]:
+    def _current_scenes(self) -> tuple[list[PotentialField], list[int]]:
         if self._vectorised:
-            return list(self.env.get_attr("field"))
-        return [self.env.unwrapped.field]
+            return list(self.env.get_attr("field")), [int(count) for count in self.env.get_attr("episode_count")]
+        base = self.env.unwrapped
+        return [base.field], [int(base.episode_count)]
 
     def reset(self) -> None:
         """Forget the controllers' state (momentum, route)."""
-        self._controllers, self._fields, self.routes = [], [], []
+        self._episodes = []
 
-    def _start_episode(self, field: PotentialField, q: NDArray[np.float64]) -> tuple[Controller, Route | None]:
+    def _plan(self, field: PotentialField, q: NDArray[np.float64], horizon: int) -> tuple[Controller, Route | None]:
         if self.lookahead == 0:
             return self.make_controller(field), None
+        # Seeded anew for every plan: the same scene and configuration always get the same route.
         rng = np.random.default_rng(self.seed)
         route = choose_route(
-            self.make_controller, field, q, rng, n_waypoints=self.lookahead, horizon=self.horizon, tolerance=self.tolerance
+            self.make_controller, field, q, rng, n_waypoints=self.lookahead, horizon=horizon, tolerance=self.tolerance
         )
         return route.controller, route
 
@@ -155,26 +175,34 @@ class ControllerPolicy:
         episode_start: NDArray[np.bool_] | None = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], Any]:
-        """Actions for ``observation`` (a batch for a vectorised env); ``state`` is passed through."""
+        """Actions for ``observation`` (a batch for a vectorised env); ``state`` is passed through.
+
+        A new episode is recognised by the env's ``episode_count``, so
+        ``episode_start`` (SB3's signature) is accepted but not needed.
+        """
         q_batch = np.asarray(observation["observation"], dtype=np.float64)
         single = q_batch.ndim == 1
         q_batch = np.atleast_2d(q_batch)[:, : self.n_joints]
-        fields = self._current_fields()
+        fields, counts = self._current_scenes()
         if len(fields) != len(q_batch):
             raise ValueError(f"observation holds {len(q_batch)} environments but the env has {len(fields)}")
-        if len(self._controllers) != len(fields):
-            self._controllers, self._fields, self.routes = [None] * len(fields), [None] * len(fields), [None] * len(fields)
-        starts = np.zeros(len(fields), dtype=bool) if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
+        if len(self._episodes) != len(fields):
+            self._episodes = [None] * len(fields)
         actions = np.zeros((len(fields), self.n_joints), dtype=np.float32)
-        for index, (field, q) in enumerate(zip(fields, q_batch, strict=True)):
+        for index, (field, count, q) in enumerate(zip(fields, counts, q_batch, strict=True)):
             if field is None:
                 raise RuntimeError("the environment has no scene yet: call reset() first")
-            previous = self._fields[index]
-            if starts[index] or previous is None or not _same_scene(previous, field):
-                # A new episode (a new field object): a fresh controller, so no momentum or route carries over.
-                self._controllers[index], self.routes[index] = self._start_episode(field, q)
-                self._fields[index] = field
-            actions[index] = self._action(self._controllers[index], q)  # type: ignore[arg-type]
+            episode = self._episodes[index]
+            if episode is None or episode.count != count:
+                # A new episode: a fresh controller, so no momentum or route carries over.
+                controller, route = self._plan(field, q, self.horizon)
+                episode = self._episodes[index] = _Episode(count, controller, route)
+            elif episode.off_course(q):
+                # The robot left the predicted path (chaotic methods amplify float32 rounding): plan the rest again.
+                episode.controller, episode.route = self._plan(field, q, max(1, self.horizon - episode.tick))
+                episode.route_tick, episode.replans = episode.tick, episode.replans + 1
+            actions[index] = self._action(episode.controller, q)
+            episode.tick += 1
         return (actions[0] if single else actions), state
 
     def _action(self, controller: Controller, q: NDArray[np.float64]) -> NDArray[np.float32]:
@@ -185,12 +213,27 @@ class ControllerPolicy:
         return (step / self.max_joint_step).astype(np.float32)
 
 
+@dataclass
+class _Episode:
+    """What the policy keeps of one environment's current episode."""
+
+    count: int
+    controller: Controller
+    route: Route | None
+    tick: int = 0
+    route_tick: int = 0
+    replans: int = 0
+
+    def off_course(self, q: NDArray[np.float64]) -> bool:
+        """Whether ``q`` is more than :data:`REPLAN_TOLERANCE` from where the found route predicted it now."""
+        if self.route is None or not self.route.found:
+            return False
+        path = self.route.prediction.path
+        ticks = self.tick - self.route_tick
+        return ticks < len(path) and float(np.abs(q - path[ticks]).max()) > REPLAN_TOLERANCE
+
+
 def _registered_horizon(env: Any, vectorised: bool) -> int:
     spec = env.get_attr("spec")[0] if vectorised else getattr(env, "spec", None)
     steps = getattr(spec, "max_episode_steps", None)
     return int(steps) if steps else DEFAULT_HORIZON
-
-
-def _same_scene(a: PotentialField, b: PotentialField) -> bool:
-    # Subprocess vector envs hand back a fresh copy at every call: compare contents, not identity.
-    return a is b or (a.packed[0].shape == b.packed[0].shape and bool(np.array_equal(a.packed[0], b.packed[0])))

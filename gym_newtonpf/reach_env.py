@@ -98,6 +98,13 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
     clearance is below ``safety_margin``, else 0: the safe-RL convention) and
     ``distance_to_goal`` [m].
 
+    ## Attributes
+
+    ``scene`` and ``field`` (the current episode's
+    :class:`~controllers.field.PotentialField`, which the expert reads), and
+    ``episode_count``, the number of ``reset`` calls so far, by which a policy
+    can tell a new episode of an identical scene (the paper's) from the old one.
+
     ## Arguments
 
     ``n_links`` (15), ``link_length`` (0.2 m), ``link_radius`` (0.01 m),
@@ -217,6 +224,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self._episode_min_clearance = np.inf
         self._clearance = np.inf
         self._closed = False
+        self.episode_count = 0
 
     # -- the Gymnasium API --------------------------------------------------------
 
@@ -248,6 +256,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self._q = self._sim.get_joint_angles()
         self._last_step = np.zeros(self.chain.n_joints)
         self._episode_min_clearance = np.inf
+        self.episode_count += 1
         observation, info = self._observe(collision=False)
         if self.render_mode == "human":
             self.render()

@@ -46,24 +46,69 @@ def test_newton_expert_reaches_the_test1_goal_inside_the_env_by_a_waypoint() -> 
     env.close()
 
 
-def test_the_expert_with_lookahead_is_deterministic_and_checks_its_arguments() -> None:
+def test_the_expert_plans_every_episode_afresh_and_alike_without_episode_start() -> None:
+    # The paper's scenes repeat exactly: the policy must still see a new episode (and reseed its waypoints).
     env = gym.make("NewtonPF/PlanarReachTest1-v0")
-    actions = []
+    policy = ControllerPolicy(env, "newton", seed=3)
+    episodes = []
     for _ in range(2):
-        policy = ControllerPolicy(env, "newton", seed=3)
         observation, _ = env.reset(seed=0)
-        episode = []
-        for step in range(30):
-            action, _ = policy.predict(observation, episode_start=np.array([step == 0]))
-            episode.append(action)
-            observation, *_ = env.step(action)
-        actions.append(np.array(episode))
-    np.testing.assert_array_equal(actions[0], actions[1])
+        actions, info = [], {}
+        for _ in range(300):
+            action, _ = policy.predict(observation)
+            actions.append(action)
+            observation, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        route = policy.routes[0]
+        assert info["is_success"] and route is not None and route.waypoint is not None
+        assert policy.replans == [0]  # Newton stays on its predicted path
+        episodes.append((route.waypoint, np.array(actions)))
+    np.testing.assert_array_equal(episodes[0][0], episodes[1][0])
+    np.testing.assert_array_equal(episodes[0][1], episodes[1][1])
+    env.close()
+
+
+def test_the_expert_plans_again_when_the_arm_leaves_the_predicted_path() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest1-v0")
+    policy = ControllerPolicy(env, "newton")
+    observation, _ = env.reset(seed=0)
+    for _ in range(5):
+        action, _ = policy.predict(observation)
+        observation, *_ = env.step(action)
+    first_route = policy.routes[0]
+    assert policy.replans == [0]
+    pushed = {**observation, "observation": observation["observation"].copy()}
+    pushed["observation"][3] += 0.01  # as if joint 3 had not tracked its target
+    policy.predict(pushed)
+    assert policy.replans == [1] and policy.routes[0] is not first_route
+    env.close()
+
+
+def test_the_expert_in_a_gymnasium_vector_env_recognises_new_episodes() -> None:
+    envs = gym.make_vec("NewtonPF/PlanarReachTest1-v0", num_envs=2, vectorization_mode="sync")
+    policy = ControllerPolicy(envs, "newton")
+    observations, _ = envs.reset(seed=[0, 1])
+    successes = np.zeros(2, dtype=int)
+    for _ in range(2 * 300):
+        actions, _ = policy.predict(observations)
+        observations, _, terminated, truncated, infos = envs.step(actions)
+        successes += np.asarray(infos["is_success"]) & (terminated | truncated)
+        if successes.min() >= 2:
+            break
+    assert successes.min() >= 2  # the second episode of each env reached the goal too
+    envs.close()
+
+
+def test_the_expert_checks_its_arguments() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest1-v0")
     assert ControllerPolicy(env, "newton").horizon == 300  # the registered max_episode_steps
     with pytest.raises(ValueError, match="lookahead"):
         ControllerPolicy(env, "newton", lookahead=-1)
     with pytest.raises(ValueError, match="horizon"):
         ControllerPolicy(env, "newton", horizon=0)
+    with pytest.raises(ValueError, match="lookahead"):
+        evaluate("NewtonPF/PlanarReachTest1-v0", "zero", episodes=1, seed=0, progress=False, lookahead=-1)
     env.close()
 
 
