@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 import gym_newtonpf  # noqa: F401  (registers the ids)
+from controllers._validation import check_positive_int
 from gym_newtonpf.expert import DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
 from gym_newtonpf.recording import record_episode
 
@@ -226,8 +227,8 @@ def evaluate(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if isinstance(lookahead, bool) or not isinstance(lookahead, int) or lookahead < 0:
-        raise ValueError(f"lookahead must be an integer >= 0, got {lookahead!r}")
+    # Checked here, before the env exists, because zero and random never build a ControllerPolicy.
+    lookahead = check_positive_int("lookahead", lookahead, minimum=0)
     kwargs = dict(env_kwargs or {})
     env = gym.make(env_id, **kwargs)
     policy = make_policy(controller, env, seed, lookahead)
