@@ -6,6 +6,10 @@ Subcommands:
 * ``eval``: score controllers on an environment (``agents.evaluation``).
 
 Later issues add ``train`` and ``compare``.
+
+Bad input (an unknown env id, a count out of range, a bad ``--env-kwargs``) ends
+the command with one line on stderr, naming the value and the valid range, and
+exit status 2, as argparse does for its own errors.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -27,10 +32,18 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: the message and where to find the usage, not the usage itself."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _eval(args: argparse.Namespace) -> int:
     import json
 
     from agents.evaluation import evaluate, format_table, parse_env_kwargs
+    from agents.statistics import half_width
 
     kwargs = parse_env_kwargs(args.env_kwargs)
     summaries = []
@@ -51,6 +64,8 @@ def _eval(args: argparse.Namespace) -> int:
             break
     print(f"{args.env}: {summaries[0]['episodes']} episodes from seed {args.seed}")
     print(format_table(summaries))
+    widest = max(half_width(s["success_ci95"], s["success_rate"]) for s in summaries)
+    print(f"95% Wilson intervals; the widest success interval is ±{100 * widest:.1f} points")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         document = summaries[0] if len(summaries) == 1 else summaries
@@ -61,7 +76,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``newtonpf``."""
-    parser = argparse.ArgumentParser(prog="newtonpf", description="Newton potential-field control: experiments and benchmarks.")
+    parser = _Parser(prog="newtonpf", description="Newton potential-field control: experiments and benchmarks.")
     commands = parser.add_subparsers(dest="command", required=True)
     reproduce = commands.add_parser(
         "reproduce",
@@ -85,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run N episodes per controller (episode i seeded S+i); print a comparison table; "
         "optionally write JSON and GIFs.",
     )
-    evaluation.add_argument("--env", required=True, help="a registered id, e.g. NewtonPF/PlanarReach-v0")
+    evaluation.add_argument("--env", required=True, help="a registered id, e.g. NewtonPF/PlanarReach-v1")
     evaluation.add_argument(
         "--controller", nargs="+", choices=CONTROLLERS, default=["newton"], help="one or more controllers (default: newton)"
     )
@@ -107,8 +122,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``newtonpf`` console script."""
-    args = build_parser().parse_args(argv)
-    return int(args.handler(args))
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except ValueError as error:
+        # Our bad-input errors are ValueErrors that name the value and the range: one line, not a traceback.
+        parser.exit(2, f"newtonpf {args.command}: error: {error}\n")
 
 
 if __name__ == "__main__":

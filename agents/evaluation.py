@@ -5,9 +5,15 @@ scenes. Per episode it records success, collision, the smallest clearance, the
 number of steps, the end-effector path length, the oscillation count and the
 policy's decision time per step; the summary has the form::
 
-    {"env_id", "controller", "episodes", "seed", "success_rate", "collision_rate",
-     "min_clearance": {"mean", "p05", "min"}, "mean_steps", "mean_path_length",
-     "oscillation_index", "step_time_us": {"median", "p95"}, "per_episode": [...]}
+    {"env_id", "controller", "episodes", "seed", "success_rate", "success_ci95": [low, high],
+     "collision_rate", "collision_ci95": [low, high], "min_clearance": {"mean", "p05", "min"},
+     "mean_steps", "mean_path_length", "oscillation_index", "step_time_us": {"median", "p95"},
+     "per_episode": [...]}
+
+The ``*_ci95`` entries are 95 % Wilson score intervals over the episodes
+(:func:`agents.statistics.wilson_interval`); the table prints them. For a rate
+known to within ±3 points whatever it turns out to be, take about 1,100
+episodes (the interval is widest at 50 %); near 0 % or 100 %, 130 suffice.
 
 plus ``"lookahead"``, ``"plan_time_ms": {"median", "p95"}``, ``"routes"`` and ``"replans"``
 (episodes per route kind; ``null`` without lookahead), described below.
@@ -32,6 +38,7 @@ the p95 step time, not in the median.
 
 from __future__ import annotations
 
+import inspect
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -44,14 +51,22 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
-import gym_newtonpf  # noqa: F401  (registers the ids)
+import gym_newtonpf  # (registers the ids)
+from agents.statistics import wilson_interval
 from controllers._validation import check_positive_int
 from gym_newtonpf.expert import DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
+from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
 
 CONTROLLERS = (*METHODS, "zero", "random")
 #: Joint steps smaller than this [rad] carry no sign for the oscillation count.
 STILL = 1e-6
+
+
+def _batch_shape(observation: Any, action_shape: tuple[int, ...]) -> tuple[int, ...]:
+    """The action shape for ``observation``: one action, or one per env of a batch (as SB3's VecEnv passes)."""
+    vector = np.asarray(observation["observation"])
+    return action_shape if vector.ndim == 1 else (len(vector), *action_shape)
 
 
 class ZeroPolicy:
@@ -63,7 +78,7 @@ class ZeroPolicy:
     def predict(
         self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> tuple[NDArray[np.float32], Any]:
-        return np.zeros(self.shape, dtype=np.float32), state
+        return np.zeros(_batch_shape(observation, self.shape), dtype=np.float32), state
 
 
 class RandomPolicy:
@@ -77,7 +92,7 @@ class RandomPolicy:
         self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> tuple[NDArray[np.float32], Any]:
         low, high = self.space.low, self.space.high
-        return self.rng.uniform(low, high).astype(np.float32), state
+        return self.rng.uniform(low, high, _batch_shape(observation, self.space.shape)).astype(np.float32), state
 
 
 def make_policy(name: str, env: Any, seed: int, lookahead: int = DEFAULT_LOOKAHEAD) -> Any:
@@ -181,14 +196,17 @@ def summarise(
     times = np.concatenate([r.step_times_us for r in records]) if records else np.zeros(0)
     # The first predict of an episode includes the lookahead's planning.
     first = np.array([r.step_times_us[0] / 1e3 for r in records if r.route is not None])
+    successes, collisions = sum(r.success for r in records), sum(r.collision for r in records)
     return {
         "env_id": env_id,
         "controller": controller,
         "episodes": len(records),
         "seed": seed,
         "lookahead": lookahead,
-        "success_rate": float(np.mean([r.success for r in records])),
-        "collision_rate": float(np.mean([r.collision for r in records])),
+        "success_rate": successes / len(records),
+        "success_ci95": list(wilson_interval(successes, len(records))),
+        "collision_rate": collisions / len(records),
+        "collision_ci95": list(wilson_interval(collisions, len(records))),
         "min_clearance": {
             "mean": float(clearances.mean()) if clearances.size else None,
             "p05": float(np.percentile(clearances, 5)) if clearances.size else None,
@@ -225,12 +243,14 @@ def evaluate(
     Ctrl-C, it returns the summary of the finished episodes, marked ``"interrupted"``.
     ``lookahead`` is passed to the controllers (:class:`~gym_newtonpf.expert.ControllerPolicy`).
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
     # Checked here, before the env exists, because zero and random never build a ControllerPolicy.
+    check_positive_int("episodes", episodes)
+    check_positive_int("seed", seed, minimum=0)
     lookahead = check_positive_int("lookahead", lookahead, minimum=0)
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
     kwargs = dict(env_kwargs or {})
-    env = gym.make(env_id, **kwargs)
+    env = make_env(env_id, **kwargs)
     policy = make_policy(controller, env, seed, lookahead)
     reported_lookahead = lookahead if controller in METHODS else None
     records: list[EpisodeRecord] = []
@@ -251,7 +271,7 @@ def evaluate(
     if interrupted:
         return {**summarise(env_id, controller, seed, records, reported_lookahead), "interrupted": True}
     if gif_dir is not None:
-        render_env = gym.make(env_id, render_mode="rgb_array", **kwargs)
+        render_env = make_env(env_id, render_mode="rgb_array", **kwargs)
         try:
             name = env_id.replace("/", "_")
             record_episode(
@@ -260,23 +280,58 @@ def evaluate(
                 seed,
                 gif_dir / f"{name}_{controller}_seed{seed}.gif",
                 every=2,
+                overlay=True,
+                title=f"{controller} on {env_id}",
             )
         finally:
             render_env.close()
     return summarise(env_id, controller, seed, records, reported_lookahead)
 
 
+def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:
+    """``gym.make(env_id, **kwargs)`` for one of our environments, with one-line errors for anything else.
+
+    Raises:
+        ValueError: If ``env_id`` is not registered, is not a :class:`~gym_newtonpf.ReachEnv`,
+            or ``kwargs`` holds an argument the env does not take (or a bad value).
+    """
+    if env_id not in gym.registry:
+        raise ValueError(f"env {env_id!r} is not registered; ours are {', '.join(gym_newtonpf.ENV_IDS)}")
+    try:
+        env = gym.make(env_id, **kwargs)
+    except TypeError as error:
+        # ReachEnv.__init__ with an unknown keyword; name the valid ones rather than Python's message alone.
+        valid = [name for name in inspect.signature(ReachEnv.__init__).parameters if name != "self"]
+        unknown = sorted(set(kwargs) - set(valid))
+        if not unknown:
+            raise
+        raise ValueError(f"env kwargs {unknown} are not arguments of {env_id}; valid: {', '.join(valid)}") from error
+    if not isinstance(env.unwrapped, ReachEnv):
+        env.close()
+        raise ValueError(
+            f"env {env_id!r} is not a gym_newtonpf environment ({type(env.unwrapped).__name__}); "
+            f"ours are {', '.join(gym_newtonpf.ENV_IDS)}"
+        )
+    return env
+
+
+def format_rate(rate: float, interval: Sequence[float]) -> str:
+    """``"97% [93, 99]"``: a rate and its 95 % interval, in percent."""
+    return f"{rate:.0%} [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
+
+
 def format_table(summaries: Sequence[dict[str, Any]]) -> str:
-    """A plain-text comparison table, one row per controller."""
+    """A plain-text comparison table, one row per controller; rates with their 95 % Wilson intervals."""
     header = (
-        f"{'controller':<10} {'success':>8} {'collision':>9} {'min clear [m]':>14} {'steps':>7} "
+        f"{'controller':<10} {'success [95% CI]':>17} {'collision [95% CI]':>18} {'min clear [m]':>14} {'steps':>7} "
         f"{'path [m]':>9} {'oscillation':>11} {'step [us]':>10} {'via waypoint':>12}"
     )
     rows = [header, "-" * len(header)]
     for s in summaries:
         clearance = s["min_clearance"]["min"]
         rows.append(
-            f"{s['controller']:<10} {s['success_rate']:>8.0%} {s['collision_rate']:>9.0%} "
+            f"{s['controller']:<10} {format_rate(s['success_rate'], s['success_ci95']):>17} "
+            f"{format_rate(s['collision_rate'], s['collision_ci95']):>18} "
             f"{(f'{clearance:.4f}' if clearance is not None else '-'):>14} {s['mean_steps']:>7.1f} "
             f"{s['mean_path_length']:>9.2f} {s['oscillation_index']:>11.3f} {s['step_time_us']['median']:>10.0f} "
             f"{(str(s['routes']['waypoint']) if s['lookahead'] else '-'):>12}"

@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/env_step.py --json OUT.json
 
-Times ``NewtonPF/PlanarReach-v0`` (made with ``gym.make``, so with Gymnasium's
+Times ``NewtonPF/PlanarReach-v1`` (made with ``gym.make``, so with Gymnasium's
 wrappers) under uniformly random actions, one process pinned to one CPU,
 resetting whenever an episode ends (resets, including drawing and checking a
 random scene, are part of the time). The floor is raw PyBullet doing what one
@@ -13,7 +13,7 @@ physics substeps and the same joint-state read, with nothing else.
 
 Each figure is the median over repeats. The JSON form is::
 
-    {"steps_per_s": {"NewtonPF/PlanarReach-v0": float, "raw_pybullet": float},
+    {"steps_per_s": {"NewtonPF/PlanarReach-v1": float, "raw_pybullet": float},
      "overhead_ratio": float,          # raw_pybullet / env steps per second
      "reset_ms": float, "mean_episode_steps": float, "machine": {...}}
 
@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 import gym_newtonpf  # noqa: E402, F401  (registers the ids)
 from gym_newtonpf.simulation import BulletSim  # noqa: E402
 
-ENV_ID = "NewtonPF/PlanarReach-v0"
+ENV_ID = "NewtonPF/PlanarReach-v1"
 
 
 def time_env(steps: int, seed: int) -> tuple[float, float, float]:

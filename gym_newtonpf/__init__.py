@@ -6,7 +6,7 @@ is listed in :data:`ENV_IDS`::
     import gymnasium as gym
     import gym_newtonpf
 
-    env = gym.make("NewtonPF/PlanarReach-v0", render_mode="rgb_array")
+    env = gym.make("NewtonPF/PlanarReach-v1", render_mode="rgb_array")
 
 One class, :class:`~gym_newtonpf.reach_env.ReachEnv`, serves every id; the
 variants differ only in their registration kwargs.
@@ -33,7 +33,7 @@ _VARIANTS: dict[str, dict[str, object]] = {
 
 ENV_IDS: list[str] = []
 for _name, _kwargs in _VARIANTS.items():
-    _id = f"NewtonPF/{_name}-v0"
+    _id = f"NewtonPF/{_name}-v1"
     register(id=_id, entry_point="gym_newtonpf.reach_env:ReachEnv", kwargs=_kwargs, max_episode_steps=MAX_EPISODE_STEPS)
     ENV_IDS.append(_id)
 

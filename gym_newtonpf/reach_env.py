@@ -18,12 +18,17 @@ from controllers.field import NearestObstacles, PotentialField, nearest_obstacle
 from controllers.paper import PAPER_SETUP
 from controllers.potentials.params import PotentialParams
 from controllers.sweep import compute_sweep_radii, find_sweep_entry
-from gym_newtonpf.reward import RewardParams, compute_reward
-from gym_newtonpf.scene_sampler import check_difficulty, sample_scene
+from gym_newtonpf.overlay import draw_goal
+from gym_newtonpf.reward import RewardParams, compute_reward, goal_distance
+from gym_newtonpf.scene_sampler import SCENE_ATTEMPTS, check_difficulty, sample_scene
 from gym_newtonpf.scenes import Scene, paper_scene
-from gym_newtonpf.simulation import BulletSim
+from gym_newtonpf.simulation import MAX_BODY_JOINTS, BulletSim
 
 SCENES = ("random", "test1", "test2")
+#: Longest arm PyBullet can simulate: one joint per link plus the fixed end-effector joint.
+MAX_LINKS = MAX_BODY_JOINTS - 1
+#: Seed of the trial draw that checks, at construction, that random scenes fit the arm.
+TRIAL_SCENE_SEED = 0
 
 
 class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzPickle):
@@ -73,16 +78,23 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
 
     ## Rewards
 
-    ``reward_type="dense"``: minus the distance to the goal [m], minus
-    ``clearance_weight`` times the shortfall of the clearance below
-    ``safety_margin`` (as a fraction), minus ``collision_weight`` on a collision.
-    ``"sparse"``: -1 until success, 0 on success. :meth:`compute_reward` is
-    batched for HER (:mod:`gym_newtonpf.reward`).
+    Ordered as a user means them: every episode that ends in a collision returns
+    less than every episode that does not, and every success more than every
+    failure, on the same scene and whatever the episode lengths
+    (:mod:`gym_newtonpf.reward` proves it). ``reward_type="dense"``: the progress
+    towards the goal, :math:`(d_{t-1} - d_t) / L` with :math:`L` the arm's reach,
+    plus 0.1 times the change of the clearance's shortfall below
+    ``safety_margin`` (both telescope over an episode), +1 on success, -5 on a
+    collision. ``"sparse"``: +1 on success, -1 on a collision, 0 otherwise.
+    :meth:`compute_reward` is batched for HER and equals the step reward.
 
     ## Starting state
 
     The scene's start (upright, :math:`q = 0`) at rest; ``reset(options={"start": q})``
-    overrides it and ``reset(options={"scene": scene})`` replaces the scene.
+    overrides it and ``reset(options={"scene": scene})`` replaces the scene. A start
+    must lie within the joint limits (:math:`|q_j| \\le \\pi`) and clear of every
+    forbidden zone, and a goal within the arm's reach :math:`L` of its base;
+    anything else raises ``ValueError``.
 
     ## Episode end
 
@@ -93,10 +105,13 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
 
     ## Info
 
-    ``is_success``, ``collision``, ``min_clearance`` (this tick, [m], ``inf``
-    without obstacles), ``episode_min_clearance`` [m], ``cost`` (1 if the
-    clearance is below ``safety_margin``, else 0: the safe-RL convention) and
-    ``distance_to_goal`` [m].
+    ``is_success`` (within ``tolerance`` without a collision), ``collision``,
+    ``min_clearance`` (this tick, [m], ``inf`` without obstacles),
+    ``episode_min_clearance`` [m], ``cost`` (1 if the clearance is below
+    ``safety_margin``, else 0: the safe-RL convention), ``distance_to_goal`` [m],
+    and, for :meth:`compute_reward`, ``previous_achieved_goal`` (``(3,)`` [m]) and
+    ``previous_min_clearance`` [m], the values before the step (at reset, the
+    current ones).
 
     ## Attributes
 
@@ -107,17 +122,28 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
 
     ## Arguments
 
-    ``n_links`` (15), ``link_length`` (0.2 m), ``link_radius`` (0.01 m),
+    ``n_links`` (15, at most :data:`MAX_LINKS`), ``link_length`` (0.2 m), ``link_radius`` (0.01 m),
     ``scene`` (``"random"``, ``"test1"``, ``"test2"``), ``difficulty`` (``"medium"``),
-    ``n_obstacles`` (the difficulty's count), ``reward_type`` (``"dense"``),
+    ``n_obstacles`` (the difficulty's count; random scenes only: the paper's scenes
+    have their own ten circles, so a count with them raises ``ValueError``),
+    ``reward_type`` (``"dense"``),
     ``max_joint_step`` (0.02 rad: 1.2 rad/s at 60 Hz), ``substeps`` (2), ``timestep`` (1/120 s),
     ``tolerance`` (0.02 m), ``safety_margin`` (0.02 m), ``sensing_range`` (0.5 m),
     ``potential_params`` (:data:`controllers.paper.PAPER_SETUP`'s, whose
     :math:`\\rho_0` defines the forbidden zones), ``render_mode`` (``None``,
     ``"rgb_array"`` or ``"human"``), ``render_width``/``render_height`` (480).
 
+    Random scenes are checked to fit the arm at construction, by one trial draw:
+    an arm too short for the difficulty's circles raises ``ValueError``. A closed
+    env raises ``RuntimeError`` on ``reset``, ``step`` and ``render``.
+
     ## Version history
 
+    * v1: rewards that rank every collision below every safe episode and every
+      success above every failure (v0's paid for crashing early); ``is_success``
+      is false on a collision tick; ``info`` gains ``previous_achieved_goal`` and
+      ``previous_min_clearance``; starts outside the joint limits and goals out of
+      reach are refused.
     * v0: initial release.
     """
 
@@ -178,11 +204,20 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             raise ValueError("render_mode='human' opens PyBullet's GUI and needs a display (DISPLAY is unset); use 'rgb_array'")
         if n_obstacles is not None and (isinstance(n_obstacles, bool) or not isinstance(n_obstacles, int) or n_obstacles < 0):
             raise ValueError(f"n_obstacles must be an integer >= 0 or None, got {n_obstacles!r}")
-        self.chain = planar_arm(check_positive_int("n_links", n_links), link_length, link_radius)
+        if n_obstacles is not None and scene != "random":
+            raise ValueError(
+                f"n_obstacles applies to random scenes only; scene {scene!r} has its own obstacles, got {n_obstacles}"
+            )
+        if check_positive_int("n_links", n_links) > MAX_LINKS:
+            raise ValueError(
+                f"n_links must be an integer in [1, {MAX_LINKS}], got {n_links}: PyBullet answers joint-state queries "
+                f"for at most {MAX_BODY_JOINTS} joints per body (the links plus the end effector)"
+            )
+        self.chain = planar_arm(n_links, link_length, link_radius)
         self.scene_kind = scene
         self.difficulty = check_difficulty(difficulty)
         self.n_obstacles = n_obstacles
-        self.reward_params = RewardParams(reward_type, tolerance, safety_margin)
+        self.reward_params = RewardParams(reward_type, tolerance, safety_margin, float(self.chain.link_lengths.sum()))
         self.max_joint_step = check_positive("max_joint_step", max_joint_step)
         self.substeps = check_positive_int("substeps", substeps)
         self.timestep = check_positive("timestep", timestep)
@@ -190,6 +225,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self.potential_params = PAPER_SETUP.potential_params if potential_params is None else potential_params
         if not isinstance(self.potential_params, PotentialParams):
             raise ValueError(f"potential_params must be PotentialParams or None, got {type(self.potential_params).__name__}")
+        if scene == "random":
+            self._check_random_scenes_fit()
         self.render_mode = render_mode
         self.render_width = check_positive_int("render_width", render_width)
         self.render_height = check_positive_int("render_height", render_height)
@@ -214,7 +251,11 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self._sim = BulletSim(self.timestep, gui=render_mode == "human")
         with self._sim.no_rendering():
             self._sim.load_arm(self.chain)
-            self._sim.add_marker("goal", np.zeros(3))
+            self._sim.add_marker("goal", np.zeros(3), radius=self.reward_params.tolerance)
+        length = float(self.chain.link_lengths.sum())
+        self._camera = self._sim.camera(
+            self.render_width, self.render_height, np.array([0.0, 0.45 * length, 0.0]), 3.0 * length, 0.0, -89.99, 22.0
+        )
         self._sweep_radii = compute_sweep_radii(self.chain)
         self._obstacle_names: list[str] = []
         self.scene: Scene | None = None
@@ -223,6 +264,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self._last_step = np.zeros(n)
         self._episode_min_clearance = np.inf
         self._clearance = np.inf
+        self._achieved = np.zeros(3, dtype=np.float32)
         self._closed = False
         self.episode_count = 0
 
@@ -236,6 +278,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
+        self._check_open()
         super().reset(seed=seed)
         options = {} if options is None else dict(options)
         unknown = set(options) - {"scene", "start"}
@@ -246,8 +289,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             raise ValueError(f"options['scene'] must be a Scene, got {type(scene).__name__}")
         if "start" in options:
             scene = scene.with_start(options["start"])
-        if scene.start.shape != (self.chain.n_joints,):
-            raise ValueError(f"the start must have shape ({self.chain.n_joints},), got {scene.start.shape}")
+        self._check_scene(scene)
         self._load_scene(scene)
         evaluation = self.field.evaluate(scene.start, with_gradient=False)  # type: ignore[union-attr]
         if evaluation.violation is not None:
@@ -257,12 +299,13 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self._last_step = np.zeros(self.chain.n_joints)
         self._episode_min_clearance = np.inf
         self.episode_count += 1
-        observation, info = self._observe(collision=False)
+        observation, info = self._observe(collision=False, first=True)
         if self.render_mode == "human":
             self.render()
         return observation, info
 
     def step(self, action: NDArray[np.float32]) -> tuple[dict[str, NDArray[np.float32]], float, bool, bool, dict[str, Any]]:
+        self._check_open()
         if self.field is None:
             raise RuntimeError("call reset() before step()")
         command = self._check_action(action)
@@ -286,19 +329,21 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         return compute_reward(achieved_goal, desired_goal, info, self.reward_params)
 
     def render(self) -> NDArray[np.uint8] | None:
-        """An RGB frame (``rgb_array``) from above, framing the whole arm; ``None`` in ``human`` mode."""
+        """An RGB frame (``rgb_array``) from above, framing the whole arm; ``None`` in ``human`` mode.
+
+        The goal is PyBullet's sphere of the tolerance's radius, with its circle and a
+        crosshair drawn over it so that it shows at any frame size
+        (:func:`~gym_newtonpf.overlay.draw_goal`).
+        """
+        self._check_open()
         if self.render_mode != "rgb_array":
             return None
-        length = float(self.chain.link_lengths.sum())
-        return self._sim.render(
-            self.render_width,
-            self.render_height,
-            target=np.array([0.0, 0.45 * length, 0.0]),
-            distance=3.0 * length,
-            yaw=0.0,
-            pitch=-89.99,
-            fov=22.0,
-        )
+        frame = self._sim.render(self._camera)
+        if self.scene is None:
+            return frame
+        goal = self.scene.goal
+        centre, edge = self._camera.project(np.stack([goal, goal + np.array([self.reward_params.tolerance, 0.0, 0.0])]))
+        return draw_goal(frame, centre, float(np.linalg.norm(edge - centre)))
 
     def close(self) -> None:
         """Release PyBullet; closing again does nothing."""
@@ -307,6 +352,43 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             self._sim.close()
 
     # -- internals ----------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("this env is closed (its PyBullet server is gone): make a new one with gym.make")
+
+    def _check_random_scenes_fit(self) -> None:
+        """One trial draw from a fixed seed, so that an arm too short for its scenes fails here, not at a reset."""
+        try:
+            sample_scene(
+                np.random.default_rng(TRIAL_SCENE_SEED), self.chain, self.difficulty, self.potential_params, self.n_obstacles
+            )
+        except RuntimeError as error:
+            count = self.difficulty.n_obstacles if self.n_obstacles is None else self.n_obstacles
+            length = float(self.chain.link_lengths.sum())
+            radii = " to ".join(f"{r:g}" for r in sorted({min(self.difficulty.radii), max(self.difficulty.radii)}))
+            raise ValueError(
+                f"the arm is too short for {self.difficulty.name!r} scenes: n_links={self.chain.n_joints} "
+                f"(reach {length:g} m) leaves no room for {count} circles of radius {radii} m in "
+                f"{SCENE_ATTEMPTS} draws; use more links (default 15 of 0.2 m) or fewer obstacles (n_obstacles)"
+            ) from error
+
+    def _check_scene(self, scene: Scene) -> None:
+        n = self.chain.n_joints
+        if scene.start.shape != (n,):
+            raise ValueError(f"the start must have shape ({n},), got {scene.start.shape}")
+        low, high = self.chain.joint_limits[:, 0], self.chain.joint_limits[:, 1]
+        outside = (scene.start < low) | (scene.start > high)
+        if outside.any():
+            j = int(np.argmax(outside))
+            raise ValueError(f"start[{j}] = {scene.start[j]:g} rad is outside joint {j}'s limits [{low[j]:g}, {high[j]:g}] rad")
+        reach = float(self.chain.link_lengths.sum())
+        offset = float(np.linalg.norm(scene.goal - self.chain.base_position))
+        if offset > reach:
+            # The rewards' order rests on it (gym_newtonpf.reward), and no configuration could succeed anyway.
+            raise ValueError(
+                f"the goal {scene.goal.tolist()} is {offset:g} m from the base, beyond the arm's reach of {reach:g} m"
+            )
 
     def _make_scene(self) -> Scene:
         if self.scene_kind == "random":
@@ -335,7 +417,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             raise ValueError(f"action entries must lie in [-1, 1], got {command[index]} at index {index}")
         return command
 
-    def _observe(self, collision: bool) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
+    def _observe(self, collision: bool, first: bool = False) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
         assert self.field is not None and self.scene is not None
         nearest = NearestObstacles(*nearest_obstacles_packed(self._q, *self.field.packed[:2]))
         clearance = nearest.distance - self.potential_params.obstacles.rho0
@@ -344,8 +426,12 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         offsets = np.where((clearance <= self.sensing_range)[:, None], nearest.offset, 0.0)
         achieved, desired = nearest.ee_position.astype(np.float32), self.scene.goal.astype(np.float32)
         # From the float32 goals of the observation, so that compute_reward (HER) and is_success agree exactly.
-        distance = float(np.linalg.norm(achieved.astype(np.float64) - desired))
+        distance = float(goal_distance(achieved[None], desired[None])[0])
         collided = bool(collision or min_clearance <= 0.0)
+        # Before the step; at reset, the current values.
+        previous_achieved = achieved if first else self._achieved
+        previous_clearance = min_clearance if first else self._clearance
+        self._achieved = achieved
         self._clearance = min_clearance
         self._episode_min_clearance = min(self._episode_min_clearance, min_clearance)
         observation = {
@@ -356,11 +442,13 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             "desired_goal": desired,
         }
         info = {
-            "is_success": bool(distance <= self.reward_params.tolerance),
+            "is_success": bool(distance <= self.reward_params.tolerance and not collided),
             "collision": collided,
             "min_clearance": min_clearance,
             "episode_min_clearance": self._episode_min_clearance,
             "cost": float(min_clearance < self.reward_params.safety_margin),
             "distance_to_goal": distance,
+            "previous_achieved_goal": previous_achieved.copy(),
+            "previous_min_clearance": previous_clearance,
         }
         return observation, info

@@ -1,15 +1,51 @@
 r"""Rewards of the reaching task, batched so that hindsight relabelling (HER) can recompute them.
 
-With :math:`d = \lVert x_{ef} - x_g \rVert` [m], the clearance :math:`c` (the
-smallest :math:`\rho - \rho_0` over link-obstacle pairs, [m]) and the safety
-margin :math:`m`:
+**What the rewards promise.** Summed over an episode (undiscounted, as SB3's
+``evaluate_policy`` reports), on the same scene and for any episode length:
 
-* ``dense``: :math:`r = -d - w_c \max(0, 1 - c / m) - w_x \,[\text{collision}]`,
-  which lies in :math:`[-(d_{max} + w_c + w_x), 0]`;
-* ``sparse``: :math:`r = -[d > \text{tolerance}]`, i.e. -1 until success, then 0.
+1. every episode that ends in a collision returns less than every episode that
+   does not, on any scene;
+2. every successful episode returns more than every unsuccessful one on the same scene.
 
-The clearance and collision terms do not depend on the goal, so they come from
-``info``, which HER passes along with the relabelled goals.
+A reward that does not keep this order teaches the wrong task. The v0 rewards
+(minus the distance every step, or -1 every step) paid for ending an episode
+early, so crashing at once beat reaching the goal late, and PPO learned to crash.
+
+**Dense.** With :math:`d_t = \lVert x_{ef,t} - x_g \rVert` [m], the arm length
+:math:`L` [m] (``distance_scale``), the clearance :math:`c_t` (the smallest
+:math:`\rho - \rho_0` over link-obstacle pairs, [m]), its shortfall below the
+safety margin :math:`m`, :math:`s_t = \mathrm{clip}(1 - c_t / m, 0, 1)`, and the
+flags :math:`\text{success}_t` (within ``tolerance`` and no collision) and
+:math:`\text{collision}_t`:
+
+.. math::
+
+    r_t = \frac{d_{t-1} - d_t}{L} + w_c (s_{t-1} - s_t)
+          + B\,[\text{success}_t] - P\,[\text{collision}_t].
+
+The first two terms are potential differences (progress towards the goal, and
+away from the obstacles' margin), so over an episode they telescope to
+:math:`(d_0 - d_T)/L + w_c (s_0 - s_T)` whatever its length: they shape every
+step without letting a long or a short episode collect more. Every goal lies
+within reach (:math:`\lVert x_g - x_{base} \rVert \le L`, which the
+environment checks) and so does the end effector, so :math:`0 \le d \le 2L`
+and the shaping of any episode lies in :math:`[-(2 + w_c), 2 + w_c]`. Hence a
+collision penalty :math:`P > 4 + 2 w_c` puts every crash below every safe
+episode, on any scene. On one scene :math:`d_0` is shared, so a success bonus
+:math:`B > 2 w_c` puts every success (which ends with :math:`d_T \le`
+tolerance) above every failure (which ends farther away). :class:`RewardParams`
+refuses weights that break either inequality. There is no per-step time
+penalty: without knowing the horizon it would make a short crash beat a long
+safe episode again; an agent's discount factor already rewards arriving early.
+
+**Sparse.** :math:`r_t = [\text{success}_t] - [\text{collision}_t]`: +1 on
+success, -1 on a collision, 0 otherwise. The same order holds trivially: a
+crash returns -1, a safe failure 0, a success +1.
+
+For HER, what does not depend on the goal (the clearances and the collision
+flag) and the previous end-effector position come from ``info``, which SB3's
+``HerReplayBuffer`` passes along with the relabelled goals; the step reward is
+computed by the same batched function, so the two agree bit for bit.
 """
 
 from __future__ import annotations
@@ -24,48 +60,69 @@ from numpy.typing import NDArray
 from controllers._validation import check_non_negative, check_positive
 
 REWARD_TYPES = ("dense", "sparse")
+#: Bound on the telescoped progress term :math:`|d_0 - d_T| / L` of any episode: ``0 <= d <= 2 L`` when both
+#: the goal and the end effector lie within ``L`` of the base.
+PROGRESS_BOUND = 2.0
+#: The ``info`` keys that :func:`compute_reward` reads.
+INFO_KEYS = ("previous_achieved_goal", "min_clearance", "previous_min_clearance", "collision")
 
 
 @dataclass(frozen=True)
 class RewardParams:
-    """Weights of the reward.
+    """Weights of the reward (the module docstring gives the formulas and why).
 
     Attributes:
         reward_type: ``"dense"`` or ``"sparse"``.
         tolerance: Success radius [m] (the paper: 0.02).
-        safety_margin: :math:`m` [m]; clearances below it are penalised and count as a cost.
-        clearance_weight: :math:`w_c`, the penalty at zero clearance.
-        collision_weight: :math:`w_x`, the penalty for entering a forbidden zone.
+        safety_margin: :math:`m` [m]; clearances below it are penalised (dense) and count as a cost.
+        distance_scale: :math:`L` [m], the arm's reach, which makes the progress term dimensionless.
+        clearance_weight: :math:`w_c`, the largest total the clearance shaping can add or take.
+        success_bonus: :math:`B`, paid once on success; must exceed :math:`2 w_c`.
+        collision_penalty: :math:`P`, taken once on a collision; must exceed :math:`4 + 2 w_c`.
     """
 
     reward_type: str = "dense"
     tolerance: float = 0.02
     safety_margin: float = 0.02
+    distance_scale: float = 3.0
     clearance_weight: float = 0.1
-    collision_weight: float = 10.0
+    success_bonus: float = 1.0
+    collision_penalty: float = 5.0
 
     def __post_init__(self) -> None:
         if self.reward_type not in REWARD_TYPES:
             raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {self.reward_type!r}")
         check_positive("tolerance", self.tolerance)
         check_positive("safety_margin", self.safety_margin)
+        check_positive("distance_scale", self.distance_scale)
         check_non_negative("clearance_weight", self.clearance_weight)
-        check_non_negative("collision_weight", self.collision_weight)
+        # The two inequalities that keep the order of returns (module docstring).
+        if not self.success_bonus > 2.0 * self.clearance_weight:
+            raise ValueError(
+                f"success_bonus must be > 2 * clearance_weight = {2.0 * self.clearance_weight}, got {self.success_bonus}"
+            )
+        floor = 2.0 * (PROGRESS_BOUND + self.clearance_weight)
+        if not self.collision_penalty > floor:
+            raise ValueError(
+                f"collision_penalty must be > 2 * ({PROGRESS_BOUND} + clearance_weight) = {floor}, got {self.collision_penalty}"
+            )
 
 
 def _info_array(info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | NDArray[Any], key: str, size: int) -> NDArray[np.float64]:
     # A single info dict (one transition) or a batch of them, as SB3's HER passes.
     if isinstance(info, Mapping):
-        return np.broadcast_to(np.asarray(info[key], dtype=np.float64), (size,))
-    return np.array([item[key] for item in info], dtype=np.float64).reshape(size)
+        return np.broadcast_to(np.asarray(info[key], dtype=np.float64), (size, *np.shape(info[key])))
+    return np.array([item[key] for item in info], dtype=np.float64).reshape((size, *np.shape(info[0][key])))
 
 
-def transition_reward(distance: float, min_clearance: float, collision: bool, params: RewardParams) -> float:
-    """The reward of one transition from its distance to the goal [m], clearance [m] and collision flag."""
-    if params.reward_type == "sparse":
-        return -float(distance > params.tolerance)
-    shortfall = min(1.0, max(0.0, 1.0 - min_clearance / params.safety_margin))
-    return -distance - params.clearance_weight * shortfall - params.collision_weight * float(collision)
+def shortfall(min_clearance: NDArray[np.float64], safety_margin: float) -> NDArray[np.float64]:
+    """:math:`s = \\mathrm{clip}(1 - c / m, 0, 1)`: 0 at or beyond the margin, 1 at or inside the forbidden zone."""
+    return np.clip(1.0 - np.asarray(min_clearance, dtype=np.float64) / safety_margin, 0.0, 1.0)
+
+
+def goal_distance(achieved_goal: NDArray[np.floating[Any]], desired_goal: NDArray[np.floating[Any]]) -> NDArray[np.float64]:
+    """``(B,)`` distances [m] between ``(B, 3)`` positions: the one formula for the reward and ``is_success``."""
+    return np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64), axis=-1)
 
 
 def compute_reward(
@@ -77,28 +134,32 @@ def compute_reward(
     """Rewards for one transition or a batch.
 
     Args:
-        achieved_goal: ``(3,)`` or ``(B, 3)`` end-effector positions [m].
-        desired_goal: Goals of the same shape [m].
-        info: The step's info dict, or ``B`` of them (needs ``min_clearance`` and
-            ``collision``; only for the dense reward).
+        achieved_goal: ``(3,)`` or ``(B, 3)`` end-effector positions after the step [m].
+        desired_goal: Goals of the same shape [m] (relabelled ones, under HER).
+        info: The step's info dict, or ``B`` of them; the keys in :data:`INFO_KEYS` are read.
         params: The weights.
 
     Returns:
         A float for one transition, else ``(B,)`` rewards.
     """
     achieved = np.asarray(achieved_goal, dtype=np.float64)
-    desired = np.asarray(desired_goal, dtype=np.float64)
     single = achieved.ndim == 1
-    if single and isinstance(info, Mapping):
-        # One transition (every env step): the same formula on scalars, without array overhead.
-        return transition_reward(float(np.linalg.norm(achieved - desired)), info["min_clearance"], info["collision"], params)
-    achieved, desired = np.atleast_2d(achieved), np.atleast_2d(desired)
-    distance = np.linalg.norm(achieved - desired, axis=-1)
+    achieved = np.atleast_2d(achieved)
+    desired = np.atleast_2d(np.asarray(desired_goal, dtype=np.float64))
+    size = len(achieved)
+    distance = goal_distance(achieved, desired)
+    collision = _info_array(info, "collision", size) > 0.0
+    success = (distance <= params.tolerance) & ~collision
     if params.reward_type == "sparse":
-        reward = -(distance > params.tolerance).astype(np.float64)
+        reward = success.astype(np.float64) - collision.astype(np.float64)
     else:
-        clearance = _info_array(info, "min_clearance", len(distance))
-        collision = _info_array(info, "collision", len(distance))
-        shortfall = np.clip(1.0 - clearance / params.safety_margin, 0.0, 1.0)
-        reward = -distance - params.clearance_weight * shortfall - params.collision_weight * collision
+        previous = goal_distance(_info_array(info, "previous_achieved_goal", size), desired)
+        before = shortfall(_info_array(info, "previous_min_clearance", size), params.safety_margin)
+        after = shortfall(_info_array(info, "min_clearance", size), params.safety_margin)
+        reward = (
+            (previous - distance) / params.distance_scale
+            + params.clearance_weight * (before - after)
+            + params.success_bonus * success
+            - params.collision_penalty * collision
+        )
     return float(reward[0]) if single else reward

@@ -118,7 +118,10 @@ def sample_scene(
         scene = _draw(rng, chain, difficulty, params, count)
         if scene is not None and _reachable_without_collision(rng, chain, scene, params):
             return scene
-    raise RuntimeError(f"no valid {difficulty.name} scene with {count} obstacles in {SCENE_ATTEMPTS} draws")
+    raise RuntimeError(
+        f"no valid {difficulty.name} scene with {count} obstacles in {SCENE_ATTEMPTS} draws for an arm of reach "
+        f"{float(chain.link_lengths.sum()):g} m: the arm is too short for the scene, or the scene too full"
+    )
 
 
 def _draw(

@@ -48,7 +48,7 @@ def assert_same(a: object, b: object) -> None:
 
 def test_every_id_is_registered_once() -> None:
     assert len(ENV_IDS) == len(set(ENV_IDS)) >= 3
-    assert {"NewtonPF/PlanarReach-v0", "NewtonPF/PlanarReachTest1-v0", "NewtonPF/PlanarReachTest2-v0"} <= set(ENV_IDS)
+    assert {"NewtonPF/PlanarReach-v1", "NewtonPF/PlanarReachTest1-v1", "NewtonPF/PlanarReachTest2-v1"} <= set(ENV_IDS)
     for env_id in ENV_IDS:
         assert gym.spec(env_id).max_episode_steps == gym_newtonpf.MAX_EPISODE_STEPS
 
@@ -85,7 +85,7 @@ def test_env_survives_pickling(env_id: str) -> None:
 
 
 def test_random_scenes_differ_between_seeds_and_are_valid() -> None:
-    env = gym.make("NewtonPF/PlanarReach-v0").unwrapped
+    env = gym.make("NewtonPF/PlanarReach-v1").unwrapped
     goals = []
     for seed in range(5):
         _, info = env.reset(seed=seed)
@@ -100,7 +100,7 @@ def test_random_scenes_differ_between_seeds_and_are_valid() -> None:
 
 
 def test_pybullet_links_match_controllers_kinematics(rng: np.random.Generator) -> None:
-    env = gym.make("NewtonPF/PlanarReach-v0").unwrapped
+    env = gym.make("NewtonPF/PlanarReach-v1").unwrapped
     env.reset(seed=0)
     for _ in range(5):
         q = rng.uniform(-1.5, 1.5, env.chain.n_joints)
@@ -114,7 +114,7 @@ def test_pybullet_links_match_controllers_kinematics(rng: np.random.Generator) -
 
 @pytest.mark.parametrize("link_radius", [0.0, 0.01])
 def test_pybullet_closest_points_match_controllers_distances(rng: np.random.Generator, link_radius: float) -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0", link_radius=link_radius).unwrapped
+    env = gym.make("NewtonPF/PlanarReachTest2-v1", link_radius=link_radius).unwrapped
     env.reset(seed=0)
     # A zero-radius link is a capsule of MIN_COLLISION_RADIUS to PyBullet.
     pybullet_radius = max(link_radius, MIN_COLLISION_RADIUS)
@@ -138,7 +138,7 @@ def test_pybullet_closest_points_match_controllers_distances(rng: np.random.Gene
 
 
 def test_observation_layout() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0").unwrapped
+    env = gym.make("NewtonPF/PlanarReachTest2-v1").unwrapped
     observation, info = env.reset(seed=0)
     n = env.chain.n_joints
     action = np.linspace(-1.0, 1.0, n).astype(np.float32)
@@ -163,7 +163,7 @@ def test_observation_layout() -> None:
 
 
 def test_collision_terminates_and_is_penalised() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0").unwrapped
+    env = gym.make("NewtonPF/PlanarReachTest2-v1").unwrapped
     env.reset(seed=0)
     # Swing the whole arm clockwise into obstacles 8 and 9 beside the upright start.
     for _ in range(20):
@@ -171,14 +171,14 @@ def test_collision_terminates_and_is_penalised() -> None:
         if terminated:
             break
     assert terminated and info["collision"] and not info["is_success"] and not truncated
-    assert reward < -env.reward_params.collision_weight
+    assert reward < -env.reward_params.collision_penalty + 2.0 * env.reward_params.clearance_weight
     assert info["cost"] == 1.0
     env.close()
 
 
 def test_compute_reward_is_batched_and_matches_the_step_reward() -> None:
     for reward_type in ("dense", "sparse"):
-        env = gym.make("NewtonPF/PlanarReachTest2-v0", reward_type=reward_type).unwrapped
+        env = gym.make("NewtonPF/PlanarReachTest2-v1", reward_type=reward_type).unwrapped
         observation, _ = env.reset(seed=0)
         achieved, desired, infos, rewards = [], [], [], []
         for k in range(6):
@@ -191,7 +191,7 @@ def test_compute_reward_is_batched_and_matches_the_step_reward() -> None:
         assert batch.shape == (6,)
         np.testing.assert_allclose(batch, rewards, rtol=0, atol=0)
         if reward_type == "sparse":
-            assert set(np.unique(batch)) <= {-1.0, 0.0}
+            assert set(np.unique(batch)) <= {-1.0, 0.0, 1.0}
         # HER relabels goals: achieving the goal gives the best reward of its type.
         relabelled = env.compute_reward(np.array(achieved), np.array(achieved), np.array(infos))
         assert np.all(relabelled >= batch)
@@ -199,13 +199,30 @@ def test_compute_reward_is_batched_and_matches_the_step_reward() -> None:
 
 
 def test_rgb_array_rendering_frames_the_scene() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0", render_mode="rgb_array", render_width=160, render_height=120)
+    env = gym.make("NewtonPF/PlanarReachTest2-v1", render_mode="rgb_array", render_width=160, render_height=120)
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 3  # not a blank picture
     assert env.metadata["render_fps"] == 60
     assert ReachEnv.metadata["render_fps"] == 60  # the class-level dict is never written
+    env.close()
+
+
+def test_the_camera_projects_the_goal_where_pybullet_draws_it() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest2-v1", render_mode="rgb_array").unwrapped
+    env.reset(seed=0)
+    raw = env._sim.render(env._camera)  # PyBullet's own picture, before our drawing
+    r, g, b = (raw[..., k].astype(int) for k in range(3))
+    rows, columns = np.nonzero((g > 120) & (g - r > 60) & (g - b > 60))  # the green goal sphere
+    assert len(rows) >= 4
+    (column, row), edge = env._camera.project(np.stack([env.scene.goal, env.scene.goal + np.array([0.02, 0.0, 0.0])]))
+    # Pixel i covers [i, i + 1); within a pixel, the renderer's and our conventions may differ.
+    assert abs(columns.mean() + 0.5 - column) < 1.0 and abs(rows.mean() + 0.5 - row) < 1.0
+    # The sphere is the tolerance's size: its pixels span about the projected diameter.
+    assert abs((columns.max() - columns.min() + 1) - 2 * np.linalg.norm(edge - (column, row))) <= 2.0
+    drawn = env.render()
+    assert np.any(drawn != raw)  # the circle and crosshair on top
     env.close()
 
 
@@ -236,7 +253,7 @@ def test_bad_kwargs_raise(kwargs: dict[str, object], message: str) -> None:
     ],
 )
 def test_bad_actions_raise(action: np.ndarray, message: str) -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0").unwrapped
+    env = gym.make("NewtonPF/PlanarReachTest2-v1").unwrapped
     env.reset(seed=0)
     with pytest.raises(ValueError, match=message):
         env.step(action)
@@ -244,7 +261,7 @@ def test_bad_actions_raise(action: np.ndarray, message: str) -> None:
 
 
 def test_reset_options_override_the_start_and_reject_bad_ones() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0").unwrapped
+    env = gym.make("NewtonPF/PlanarReachTest2-v1").unwrapped
     start = np.r_[0.005, np.zeros(14)]  # tilted a little towards obstacle 8, still clear
     observation, _ = env.reset(seed=0, options={"start": start})
     np.testing.assert_allclose(observation["observation"][:15], start, atol=1e-6)
@@ -257,7 +274,7 @@ def test_reset_options_override_the_start_and_reject_bad_ones() -> None:
 
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_make_vec_runs_two_workers(mode: str) -> None:
-    envs = gym.make_vec("NewtonPF/PlanarReach-v0", num_envs=2, vectorization_mode=mode)
+    envs = gym.make_vec("NewtonPF/PlanarReach-v1", num_envs=2, vectorization_mode=mode)
     observations, _ = envs.reset(seed=[0, 1])
     assert observations["observation"].shape == (2, 93)
     assert not np.array_equal(observations["desired_goal"][0], observations["desired_goal"][1])
@@ -268,7 +285,82 @@ def test_make_vec_runs_two_workers(mode: str) -> None:
 
 
 def test_step_before_reset_raises() -> None:
-    env = gym.make("NewtonPF/PlanarReach-v0").unwrapped
+    env = gym.make("NewtonPF/PlanarReach-v1").unwrapped
     with pytest.raises(RuntimeError, match="call reset"):
         env.step(np.zeros(15, dtype=np.float32))
     env.close()
+
+
+def test_longest_arm_pybullet_can_hold_is_accepted_and_one_more_link_is_refused() -> None:
+    from gym_newtonpf.reach_env import MAX_LINKS
+
+    env = ReachEnv(n_links=MAX_LINKS, scene="test2")
+    env.reset(seed=0)
+    env.step(np.zeros(MAX_LINKS, dtype=np.float32))
+    env.close()
+    with pytest.raises(ValueError, match=rf"n_links must be an integer in \[1, {MAX_LINKS}\], got {MAX_LINKS + 1}"):
+        ReachEnv(n_links=MAX_LINKS + 1, scene="test2")
+
+
+def test_the_link_limit_is_pybullets_own() -> None:
+    # One link past MAX_LINKS, loaded straight into PyBullet, fails its joint-state query: the check is not too strict.
+    import pybullet
+
+    from controllers.chain import planar_arm
+    from gym_newtonpf.reach_env import MAX_LINKS
+    from gym_newtonpf.simulation import BulletSim
+
+    sim = BulletSim(1.0 / 120.0)
+    sim.load_arm(planar_arm(MAX_LINKS + 1, 0.2, 0.01))
+    with pytest.raises(pybullet.error, match="getJointState failed"):
+        sim.get_joint_angles()
+    sim.close()
+
+
+def test_an_arm_too_short_for_its_scenes_is_refused_at_construction() -> None:
+    with pytest.raises(ValueError, match=r"the arm is too short for 'medium' scenes: n_links=1 \(reach 0.2 m\)"):
+        ReachEnv(n_links=1)
+
+
+def test_n_obstacles_is_refused_with_a_paper_scene() -> None:
+    with pytest.raises(ValueError, match="n_obstacles applies to random scenes only; scene 'test1' has its own obstacles, got 4"):
+        ReachEnv(scene="test1", n_obstacles=4)
+
+
+def test_a_closed_env_says_so() -> None:
+    env = ReachEnv(scene="test2", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.close()
+    for call in (lambda: env.step(np.zeros(15, dtype=np.float32)), lambda: env.reset(seed=0), env.render):
+        with pytest.raises(RuntimeError, match="this env is closed"):
+            call()
+
+
+def test_starts_outside_the_joint_limits_and_goals_out_of_reach_are_refused() -> None:
+    env = ReachEnv(scene="test2")
+    with pytest.raises(ValueError, match=r"start\[0\] = 1e\+09 rad is outside joint 0's limits \[-3.14159, 3.14159\] rad"):
+        env.reset(seed=0, options={"start": np.full(15, 1e9)})
+    env.reset(seed=0, options={"start": np.r_[np.zeros(14), np.pi]})  # on the limit is inside
+    far = gym_newtonpf.Scene("far", np.array([0.0, 3.5, 0.0]), env.scene.obstacles, np.zeros(15))
+    with pytest.raises(ValueError, match=r"is 3.5 m from the base, beyond the arm's reach of 3 m"):
+        env.reset(options={"scene": far})
+    env.close()
+
+
+def test_an_env_dropped_without_close_leaves_no_folder_and_no_warning() -> None:
+    import gc
+    import tempfile
+    from pathlib import Path
+
+    def ours() -> set[Path]:
+        return set(Path(tempfile.gettempdir()).glob("gym_newtonpf_*"))
+
+    before = ours()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = ReachEnv(scene="test2")
+        env.reset(seed=0)
+        assert ours() == before  # the URDF's folder is gone once PyBullet has read it
+        del env
+        gc.collect()
+    assert [str(w.message) for w in caught if "cleaning up" in str(w.message) or issubclass(w.category, ResourceWarning)] == []

@@ -30,14 +30,14 @@ def run(env: gym.Env, policy: ControllerPolicy, seed: int) -> dict[str, object]:
 
 
 def test_newton_expert_reaches_the_test2_goal_inside_the_env() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0")
+    env = gym.make("NewtonPF/PlanarReachTest2-v1")
     info = run(env, ControllerPolicy(env, "newton"), seed=0)
     assert info["is_success"] and not info["collision"]
     env.close()
 
 
 def test_newton_expert_reaches_the_test1_goal_inside_the_env_by_a_waypoint() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest1-v0")
+    env = gym.make("NewtonPF/PlanarReachTest1-v1")
     policy = ControllerPolicy(env, "newton")
     info = run(env, policy, seed=0)
     assert info["is_success"] and not info["collision"]
@@ -48,7 +48,7 @@ def test_newton_expert_reaches_the_test1_goal_inside_the_env_by_a_waypoint() -> 
 
 def test_the_expert_plans_every_episode_afresh_and_alike_without_episode_start() -> None:
     # The paper's scenes repeat exactly: the policy must still see a new episode (and reseed its waypoints).
-    env = gym.make("NewtonPF/PlanarReachTest1-v0")
+    env = gym.make("NewtonPF/PlanarReachTest1-v1")
     policy = ControllerPolicy(env, "newton", seed=3)
     episodes = []
     for _ in range(2):
@@ -70,7 +70,7 @@ def test_the_expert_plans_every_episode_afresh_and_alike_without_episode_start()
 
 
 def test_the_expert_plans_again_when_the_arm_leaves_the_predicted_path() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest1-v0")
+    env = gym.make("NewtonPF/PlanarReachTest1-v1")
     policy = ControllerPolicy(env, "newton")
     observation, _ = env.reset(seed=0)
     for _ in range(5):
@@ -86,7 +86,7 @@ def test_the_expert_plans_again_when_the_arm_leaves_the_predicted_path() -> None
 
 
 def test_the_expert_in_a_gymnasium_vector_env_recognises_new_episodes() -> None:
-    envs = gym.make_vec("NewtonPF/PlanarReachTest1-v0", num_envs=2, vectorization_mode="sync")
+    envs = gym.make_vec("NewtonPF/PlanarReachTest1-v1", num_envs=2, vectorization_mode="sync")
     policy = ControllerPolicy(envs, "newton")
     observations, _ = envs.reset(seed=[0, 1])
     successes = np.zeros(2, dtype=int)
@@ -101,20 +101,20 @@ def test_the_expert_in_a_gymnasium_vector_env_recognises_new_episodes() -> None:
 
 
 def test_the_expert_checks_its_arguments() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest1-v0")
+    env = gym.make("NewtonPF/PlanarReachTest1-v1")
     assert ControllerPolicy(env, "newton").horizon == 300  # the registered max_episode_steps
     with pytest.raises(ValueError, match="lookahead"):
         ControllerPolicy(env, "newton", lookahead=-1)
     with pytest.raises(ValueError, match="horizon"):
         ControllerPolicy(env, "newton", horizon=0)
     with pytest.raises(ValueError, match="lookahead"):
-        evaluate("NewtonPF/PlanarReachTest1-v0", "zero", episodes=1, seed=0, progress=False, lookahead=-1)
+        evaluate("NewtonPF/PlanarReachTest1-v1", "zero", episodes=1, seed=0, progress=False, lookahead=-1)
     env.close()
 
 
 @pytest.mark.parametrize("method", ["newton", "gradient", "momentum"])
 def test_sb3_evaluate_policy_scores_the_expert(method: str) -> None:
-    venv = make_vec_env("NewtonPF/PlanarReachTest2-v0", n_envs=2, seed=0)
+    venv = make_vec_env("NewtonPF/PlanarReachTest2-v1", n_envs=2, seed=0)
     policy = ControllerPolicy(venv, method)
     rewards, lengths = evaluate_policy(policy, venv, n_eval_episodes=2, return_episode_rewards=True)  # type: ignore[arg-type]
     assert len(rewards) == len(lengths) == 2
@@ -123,7 +123,7 @@ def test_sb3_evaluate_policy_scores_the_expert(method: str) -> None:
 
 
 def test_expert_acts_in_a_gymnasium_vector_env() -> None:
-    envs = gym.make_vec("NewtonPF/PlanarReach-v0", num_envs=2, vectorization_mode="sync")
+    envs = gym.make_vec("NewtonPF/PlanarReach-v1", num_envs=2, vectorization_mode="sync")
     policy = ControllerPolicy(envs, "momentum")
     observations, _ = envs.reset(seed=[5, 6])
     actions, _ = policy.predict(observations, episode_start=np.array([True, True]))
@@ -134,7 +134,7 @@ def test_expert_acts_in_a_gymnasium_vector_env() -> None:
 
 
 def test_bad_method_raises() -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0")
+    env = gym.make("NewtonPF/PlanarReachTest2-v1")
     with pytest.raises(ValueError, match="method must be one of"):
         ControllerPolicy(env, "rrt")
     env.close()
@@ -149,8 +149,8 @@ def test_oscillation_index_counts_reversals() -> None:
 
 
 def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Path) -> None:
-    first = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=2, seed=11, progress=False)
-    second = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=2, seed=11, progress=False)
+    first = evaluate("NewtonPF/PlanarReachEasy-v1", "newton", episodes=2, seed=11, progress=False)
+    second = evaluate("NewtonPF/PlanarReachEasy-v1", "newton", episodes=2, seed=11, progress=False)
     keys = {"env_id", "controller", "episodes", "seed", "success_rate", "collision_rate", "min_clearance", "mean_steps",
             "mean_path_length", "oscillation_index", "step_time_us", "per_episode",
             "lookahead", "plan_time_ms", "routes"}  # fmt: skip
@@ -159,7 +159,7 @@ def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Pa
     assert all(e["route"] in ("direct", "waypoint", "none found") for e in first["per_episode"])
     assert set(first["min_clearance"]) == {"mean", "p05", "min"} and set(first["step_time_us"]) == {"median", "p95"}
     assert [e["seed"] for e in first["per_episode"]] == [11, 12]
-    plain = evaluate("NewtonPF/PlanarReachEasy-v0", "newton", episodes=1, seed=11, progress=False, lookahead=0)
+    plain = evaluate("NewtonPF/PlanarReachEasy-v1", "newton", episodes=1, seed=11, progress=False, lookahead=0)
     assert plain["lookahead"] == 0 and plain["plan_time_ms"] is None and plain["routes"] is None
     assert plain["per_episode"][0]["route"] is None
     strip = lambda s: [{k: v for k, v in e.items() if k != "median_step_time_us"} for e in s["per_episode"]]  # noqa: E731
@@ -168,7 +168,7 @@ def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Pa
 
 def test_cli_eval_writes_a_comparison(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "eval.json"
-    code = main(["eval", "--env", "NewtonPF/PlanarReachTest2-v0", "--controller", "newton", "zero", "--episodes", "1",
+    code = main(["eval", "--env", "NewtonPF/PlanarReachTest2-v1", "--controller", "newton", "zero", "--episodes", "1",
                  "--json", str(out), "--gif", str(tmp_path), "--quiet"])  # fmt: skip
     assert code == 0
     table = capsys.readouterr().out
@@ -192,7 +192,7 @@ def test_env_kwargs_parsing() -> None:
 
 
 def test_recording_writes_a_gif_and_rejects_bad_paths(tmp_path: Path) -> None:
-    env = gym.make("NewtonPF/PlanarReachTest2-v0", render_mode="rgb_array", render_width=96, render_height=96)
+    env = gym.make("NewtonPF/PlanarReachTest2-v1", render_mode="rgb_array", render_width=96, render_height=96)
     path = record_episode(env, ControllerPolicy(env, "newton"), seed=0, path=tmp_path / "episode.gif", every=5)
     frames = iio.imread(path)
     assert frames.shape[0] > 3 and frames.shape[1:] == (96, 96, 3)
@@ -201,3 +201,26 @@ def test_recording_writes_a_gif_and_rejects_bad_paths(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="frames must not be empty"):
         write_video([], tmp_path / "episode.gif", fps=10)
     env.close()
+
+
+def test_overlay_writes_the_state_and_holds_the_outcome(tmp_path: Path) -> None:
+    from gym_newtonpf.overlay import annotate, outcome_of
+    from gym_newtonpf.recording import episode_frames
+
+    env = gym.make("NewtonPF/PlanarReachTest2-v1", render_mode="rgb_array", render_width=160, render_height=160)
+    plain, fps = episode_frames(env, ControllerPolicy(env, "newton"), 0, every=5)
+    marked, _ = episode_frames(env, ControllerPolicy(env, "newton"), 0, every=5, overlay=True, hold_s=0.5)
+    assert fps == env.metadata["render_fps"] / 5
+    assert len(marked) == len(plain) + round(0.5 * fps) - 1  # the last frame is held
+    assert np.all(marked[-1] == marked[-2])
+    corner = (slice(0, 40), slice(0, 100))
+    assert np.any(marked[0][corner] != plain[0][corner])  # the text
+    bottom = (slice(120, 160), slice(40, 120))
+    assert np.any(marked[-1][bottom] != plain[-1][bottom]) and np.all(marked[0][bottom] == plain[0][bottom])  # the banner
+    env.close()
+    assert outcome_of({"collision": True, "is_success": False}, False) == "collision"
+    assert outcome_of({"collision": False, "is_success": True}, False) == "success"
+    assert outcome_of({"collision": False, "is_success": False}, True) == "time out"
+    assert outcome_of({"collision": False, "is_success": False}, False) is None
+    with pytest.raises(ValueError, match="outcome must be one of"):
+        annotate(plain[0], [], outcome="crash")

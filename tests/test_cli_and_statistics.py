@@ -1,0 +1,101 @@
+"""``newtonpf`` answers bad input with one line and exit status 2; the Wilson interval covers as it should."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from agents.cli import main
+from agents.evaluation import evaluate
+from agents.statistics import half_width, wilson_interval
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (
+            ["--env", "NewtonPF/NoSuchTask-v1"],
+            r"env 'NewtonPF/NoSuchTask-v1' is not registered; ours are NewtonPF/PlanarReach-v1",
+        ),
+        (["--env", "NewtonPF/PlanarReach-v0"], r"env 'NewtonPF/PlanarReach-v0' is not registered"),
+        (["--env", "CartPole-v1"], r"env 'CartPole-v1' is not a gym_newtonpf environment \(CartPoleEnv\)"),
+        (["--env", "NewtonPF/PlanarReach-v1", "--episodes", "0"], "episodes must be an integer >= 1, got 0"),
+        (["--env", "NewtonPF/PlanarReach-v1", "--seed", "-1"], "seed must be an integer >= 0, got -1"),
+        (["--env", "NewtonPF/PlanarReach-v1", "--lookahead", "-1"], "lookahead must be an integer >= 0, got -1"),
+        (
+            ["--env", "NewtonPF/PlanarReach-v1", "--env-kwargs", "n_links"],
+            "--env-kwargs entries must look like key=value, got 'n_links'",
+        ),
+        (
+            ["--env", "NewtonPF/PlanarReach-v1", "--env-kwargs", "colour=1"],
+            r"env kwargs \['colour'\] are not arguments of .*valid: n_links",
+        ),
+        (["--env", "NewtonPF/PlanarReach-v1", "--env-kwargs", "n_links=1"], "the arm is too short for 'medium' scenes"),
+        (
+            ["--env", "NewtonPF/PlanarReach-v1", "--env-kwargs", "n_links=500"],
+            r"n_links must be an integer in \[1, 126\], got 500",
+        ),
+        (["--env", "NewtonPF/PlanarReachTest1-v1", "--env-kwargs", "n_obstacles=3"], "n_obstacles applies to random scenes only"),
+        (["--env", "NewtonPF/PlanarReach-v1", "--episodes", "many"], "argument --episodes: invalid int value: 'many'"),
+    ],
+)
+def test_eval_reports_bad_input_in_one_line_with_status_2(
+    arguments: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(
+            ["eval", *arguments, "--episodes", "1", "--quiet"]
+            if "--episodes" not in arguments
+            else ["eval", *arguments, "--quiet"]
+        )
+    assert exit_info.value.code == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error.startswith("newtonpf eval: error: ")
+    assert "Traceback" not in error
+    assert re.search(message, error), error
+
+
+def test_wilson_interval_matches_the_closed_form_and_its_ends() -> None:
+    # 97 of 100, by the formula of Wilson (1927) worked by hand: centre (0.97 + 1.92/200) / 1.0384.
+    z = 1.959963984540054
+    centre, spread = 0.97 + z * z / 200, z * np.sqrt(0.97 * 0.03 / 100 + z * z / 40000)
+    low, high = wilson_interval(97, 100)
+    assert low == pytest.approx((centre - spread) / (1 + z * z / 100), abs=1e-12)
+    assert high == pytest.approx((centre + spread) / (1 + z * z / 100), abs=1e-12)
+    assert 0.91 < low < 0.92 and 0.98 < high < 0.99
+    assert wilson_interval(0, 50)[0] == 0.0 and wilson_interval(50, 50)[1] == 1.0
+    assert wilson_interval(0, 50)[1] > 0.0 and wilson_interval(50, 50)[0] < 1.0  # never a point at 0 % or 100 %
+    # The README's sample sizes: 1,100 episodes give at most ±3 points anywhere; 130 suffice at 0 % or 100 %.
+    assert max(half_width(wilson_interval(k, 1100), k / 1100) for k in range(1101)) <= 0.03
+    assert half_width(wilson_interval(0, 130), 0.0) <= 0.03 and half_width(wilson_interval(130, 130), 1.0) <= 0.03
+    assert max(half_width(wilson_interval(k, 1000), k / 1000) for k in range(1001)) > 0.03
+
+
+@pytest.mark.parametrize("p, n", [(0.5, 200), (0.9, 400), (0.97, 150)])
+def test_wilson_interval_covers_the_true_rate_about_95_percent_of_the_time(p: float, n: int) -> None:
+    rng = np.random.default_rng(11)
+    draws = rng.binomial(n, p, size=4000)
+    covered = np.mean([low <= p <= high for low, high in (wilson_interval(int(k), n) for k in draws)])
+    # 4,000 repeats: the coverage is estimated to about ±0.7 points; Wilson's is close to nominal at these n.
+    assert 0.93 <= covered <= 0.975, covered
+
+
+@pytest.mark.parametrize(
+    "successes, trials, message",
+    [
+        (3, 0, "trials must be an integer >= 1"),
+        (5, 4, r"successes must lie in \[0, trials = 4\], got 5"),
+        (-1, 4, "successes must be an integer >= 0"),
+    ],
+)
+def test_wilson_interval_rejects_bad_counts(successes: int, trials: int, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        wilson_interval(successes, trials)
+
+
+def test_evaluate_writes_the_intervals() -> None:
+    summary = evaluate("NewtonPF/PlanarReachTest2-v1", "zero", episodes=3, seed=0, progress=False)
+    assert summary["success_rate"] == 0.0 and summary["success_ci95"] == list(wilson_interval(0, 3))
+    assert summary["collision_ci95"] == list(wilson_interval(0, 3))
