@@ -43,9 +43,11 @@ success, -1 on a collision, 0 otherwise. The same order holds trivially: a
 crash returns -1, a safe failure 0, a success +1.
 
 For HER, what does not depend on the goal (the clearances and the collision
-flag) and the previous end-effector position come from ``info``, which SB3's
-``HerReplayBuffer`` passes along with the relabelled goals; the step reward is
-computed by the same batched function, so the two agree bit for bit.
+flag) and the previous end-effector position come from ``info``; the step
+reward is computed by the same batched function, so the two agree bit for bit.
+SB3's ``HerReplayBuffer`` passes the stored infos with the relabelled goals only
+with ``replay_buffer_kwargs={"copy_info_dict": True}`` (without it, empty dicts,
+which :func:`compute_reward` refuses with a message that says so).
 """
 
 from __future__ import annotations
@@ -110,6 +112,12 @@ class RewardParams:
 
 def _info_array(info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | NDArray[Any], key: str, size: int) -> NDArray[np.float64]:
     # A single info dict (one transition) or a batch of them, as SB3's HER passes.
+    items = [info] if isinstance(info, Mapping) else info
+    if any(key not in item for item in items):
+        raise ValueError(
+            f"compute_reward needs the step's info with the keys {INFO_KEYS}, got one without {key!r}; "
+            "with SB3's HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}, which stores them"
+        )
     if isinstance(info, Mapping):
         return np.broadcast_to(np.asarray(info[key], dtype=np.float64), (size, *np.shape(info[key])))
     return np.array([item[key] for item in info], dtype=np.float64).reshape((size, *np.shape(info[0][key])))

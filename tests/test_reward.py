@@ -123,6 +123,12 @@ def test_reward_params_refuse_weights_that_break_the_order() -> None:
         RewardParams("shaped")
 
 
+def test_compute_reward_without_the_infos_it_needs_says_how_to_get_them() -> None:
+    goal = np.zeros((2, 3), dtype=np.float32)
+    with pytest.raises(ValueError, match=r"copy_info_dict"):
+        compute_reward(goal, goal, [{}, {}], RewardParams("sparse"))
+
+
 def test_a_collision_on_the_goal_is_not_a_success() -> None:
     goal = np.array([0.5, 1.0, 0.0], dtype=np.float32)
     info = {"previous_achieved_goal": goal, "min_clearance": -0.001, "previous_min_clearance": 0.01, "collision": True}
@@ -227,3 +233,31 @@ def test_evaluate_policy_ranks_the_expert_above_random_zero_and_all_ones(env_id:
         scores[name], _ = evaluate_policy(policy, env, n_eval_episodes=episodes, warn=False)  # type: ignore[arg-type]
     env.close()
     assert scores["newton"] > max(scores["random"], scores["zero"], scores["ones"]), scores
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("reward_type", REWARD_TYPES)
+def test_sb3_her_relabels_with_the_env_reward(reward_type: str, tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    # SB3's HerReplayBuffer calls env.compute_reward on stored infos: every key it needs must be there.
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # SB3's logger makes a folder even when it writes nothing
+
+    env = gym.make("NewtonPF/PlanarReachEasy-v1", reward_type=reward_type)
+    her = {"copy_info_dict": True}  # the reward reads the stored infos
+    model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, learning_starts=300,
+                batch_size=16, buffer_size=1000, policy_kwargs={"net_arch": [16]}, seed=0)  # fmt: skip
+    model.learn(320)  # past the first episode, which can last the whole 300 steps
+    batch = model.replay_buffer.sample(256)  # type: ignore[union-attr]
+    rewards = batch.rewards.numpy().ravel()
+    achieved, desired = batch.next_observations["achieved_goal"].numpy(), batch.observations["desired_goal"].numpy()
+    reached = np.linalg.norm(achieved - desired, axis=-1) <= TOLERANCE
+    assert reached.any()  # HER's "future" goals: some relabelled transitions reach their goal
+    if reward_type == "sparse":
+        # A relabelled goal reached pays +1, or -1 if that tick collided; one not reached pays 0, or -1.
+        assert set(np.unique(rewards[reached])) <= {-1.0, 1.0} and 1.0 in rewards[reached]
+        assert set(np.unique(rewards[~reached])) <= {-1.0, 0.0}
+    else:
+        bonus = env.unwrapped.reward_params.success_bonus
+        assert np.all(np.isfinite(rewards)) and rewards.max() > 0.5 * bonus and rewards[~reached].max() < 0.5 * bonus
+    env.close()

@@ -3,7 +3,8 @@
 * **Test 1** compares Newton with gradient descent at the same step size
   :math:`\\alpha`, both in the normalised form of eqs. 7-9: the minimum reach
   distance :math:`\\rho_{(15,j)} - \\rho_0` of the last link (Table 2) and the
-  oscillation of the first joint (figs. 5-6).
+  oscillation of the first joint (figs. 5-6), counted while the arm still
+  approaches the goal (:func:`find_settle_iteration`) and over the whole run.
 * **Test 2** compares the iterations Newton, gradient descent and momentum need
   to bring the end effector within 0.02 m of the goal (Table 4), each at the
   largest :math:`\\alpha` that never enters a :math:`\\rho_0` zone.
@@ -16,11 +17,12 @@ interrupted reproduction resumes where it stopped.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +37,12 @@ from controllers.planner import GOAL_TOLERANCE, PlanResult, plan
 
 METHODS = ("newton", "gradient", "momentum")
 TEST1_METHODS = ("newton", "gradient")
+
+#: Window of the settle rule of :func:`find_settle_iteration` [iterations].
+SETTLE_WINDOW = 100
+#: Least approach to the goal over :data:`SETTLE_WINDOW` that still counts as progress [m]
+#: (5 % of the 0.02 m goal tolerance of Test 2).
+SETTLE_PROGRESS = 1e-3
 
 
 @dataclass(frozen=True)
@@ -92,7 +100,9 @@ CONFIG_REASONS: dict[str, str] = {
         "1 m^2 keeps the full Newton step from the farthest start (2 m from the goal) within 1 rad."
     ),
     "momentum": "Not given; 0.9 is the customary heavy-ball coefficient (Qian 1999, the paper's ref. 28).",
-    "test1_iterations": "The paper runs Test 1 'for a period of time'; 3000 iterations let both methods settle.",
+    "test1_iterations": (
+        "The paper runs Test 1 'for a period of time'; 3000 iterations are several times what Newton needs to settle."
+    ),
     "newton_budget": "Test 2 budget of a Newton run: 36x the paper's 55 iterations.",
     "first_order_budget": "Test 2 budget of a gradient or momentum run: 11x the paper's 18,073 iterations.",
     "alpha search": (
@@ -128,11 +138,28 @@ class AlphaSearch(NamedTuple):
 
 
 class Test1Method(NamedTuple):
-    """Test 1 figures of one method (Table 2, figs. 3-8)."""
+    """Test 1 figures of one method (Table 2, figs. 3-8).
+
+    Attributes:
+        alpha: The shared step size [rad].
+        min_reach_distance: Smallest :math:`\\rho_{(15,j)} - \\rho_0` along the run [m].
+        first_joint_sign_changes: Sign changes of the first joint's step over the whole run.
+        approach_sign_changes: The same over the approach phase, the steps
+            before ``settle_iteration`` (all of them when the run never settles).
+        settle_iteration: Where the run settles by :func:`find_settle_iteration`
+            (``None``: it still approaches the goal at the end).
+        iterations: Updates applied.
+        reached: The end effector got within the goal tolerance.
+        collided: The run entered a :math:`\\rho_0` zone.
+        result: The planner run.
+        last_link_distances: ``(k + 1, m)`` :math:`\\rho_{(15,j)}` along the run [m].
+    """
 
     alpha: float
     min_reach_distance: float
     first_joint_sign_changes: int
+    approach_sign_changes: int
+    settle_iteration: int | None
     iterations: int
     reached: bool
     collided: bool
@@ -192,7 +219,16 @@ class RunCache:
             temporary.replace(path)  # atomic: an interruption never leaves half a file
 
 
-Progress = Callable[[str], None]
+class Progress(Protocol):
+    """Told about every planner run of a reproduction."""
+
+    def __call__(self, message: str, *, done: bool = False) -> None:
+        """``message`` says what runs now; ``done`` is set once per finished experiment.
+
+        An experiment is one method's final run at its chosen step size (a
+        Test 1 method, or a Test 2 method in one form and parameter set); the
+        step-size searches before it report with ``done=False``.
+        """
 
 
 def run_plan(
@@ -202,6 +238,22 @@ def run_plan(
     field_ = config.setup.make_field(scene)
     controller = make_controller(method, field_, alpha, normalized, config)
     return plan(controller, config.setup.start_configuration(), tolerance=GOAL_TOLERANCE, max_iterations=budget)
+
+
+def warm_up_kernels(config: ReproductionConfig) -> None:
+    """Run every method in both forms and scenes for three iterations, and the last-link distances once.
+
+    This makes numba compile every kernel the reproduction uses (about a minute,
+    the first time on a machine) or load it from its on-disk cache (later runs),
+    so that a caller can say so instead of sitting silent in the first real run.
+    """
+    for method in METHODS:
+        for normalized in (False, True):
+            for scene, alpha in itertools.product((TEST1, TEST2), (config.alpha_min, config.alpha_max)):
+                # Short steps run on (the momentum kernel then sees its own velocity); long ones reach the sweep
+                # certification and the collision paths.
+                run_plan(method, scene, alpha, normalized, 3, config)
+    compute_last_link_distances(config.setup.make_field(TEST1), config.setup.start_configuration()[None, :])
 
 
 def _summarise(result: PlanResult, alpha: float) -> RunSummary:
@@ -268,6 +320,58 @@ def count_sign_changes(values: NDArray[np.float64]) -> int:
     return int(np.count_nonzero(signs[1:] != signs[:-1]))
 
 
+def find_settle_iteration(
+    distance: NDArray[np.float64], window: int = SETTLE_WINDOW, progress: float = SETTLE_PROGRESS
+) -> int | None:
+    r"""The iteration from which the end effector stops getting closer to the goal.
+
+    With the normalised steps of eqs. 7-9 an arm cannot stop: once it arrives it
+    steps back and forth by :math:`\alpha`, and every joint's step changes sign
+    nearly every iteration. Counting those flips as oscillation would measure how
+    long the run went on after arriving, so Test 1 also counts them over the
+    approach phase, the steps before the iteration this function returns.
+
+    The rule works on the closest approach so far, :math:`b_k = \min_{j \le k} d_j`
+    (the distance itself alternates by millimetres while the arm chatters). The
+    settle iteration is the smallest :math:`s \le K - W` from which no window of
+    :math:`W` iterations improves the closest approach by more than :math:`\delta`:
+
+    .. math:: b_i - b_{i + W} \le \delta \quad \text{for every } s \le i \le K - W,
+
+    where :math:`d` is ``distance``, :math:`K = \text{len}(d) - 1` the number of
+    iterations, :math:`W` = ``window`` and :math:`\delta` = ``progress``. A run
+    whose last full window still improves by more than :math:`\delta`, or that is
+    shorter than one window, has not settled.
+
+    Args:
+        distance: ``(K + 1,)`` end-effector distance to the goal after each update,
+            the start first [m].
+        window: :math:`W` [iterations], at least 1.
+        progress: :math:`\delta` [m], at least 0.
+
+    Returns:
+        :math:`s`, or ``None`` when the run has not settled.
+
+    Raises:
+        ValueError: If ``distance`` is not one-dimensional and finite, or
+            ``window`` or ``progress`` is out of range.
+    """
+    distance = np.asarray(distance, dtype=np.float64)
+    if distance.ndim != 1 or not np.all(np.isfinite(distance)):
+        raise ValueError(f"distance must be a one-dimensional finite array, got shape {distance.shape}")
+    if window < 1:
+        raise ValueError(f"window must be at least 1, got {window}")
+    if not progress >= 0.0:
+        raise ValueError(f"progress must be at least 0, got {progress}")
+    if len(distance) <= window:
+        return None
+    closest = np.minimum.accumulate(distance)  # (K + 1,) b_k, non-increasing
+    improvement = closest[:-window] - closest[window:]  # (K - W + 1,) b_i - b_(i+W), i = 0 .. K - W
+    improving = np.flatnonzero(improvement > progress)
+    settle = int(improving[-1]) + 1 if len(improving) else 0
+    return settle if settle < len(improvement) else None
+
+
 def compute_last_link_distances(field_: PotentialField, path: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(k + 1, m)`` distance :math:`\\rho_{(n,j)}` of the last link to every obstacle along ``path`` [m]."""
     return np.array([field_.compute_obstacle_distances(q)[-1] for q in path])
@@ -293,18 +397,26 @@ def run_test1(config: ReproductionConfig, cache: RunCache, progress: Progress | 
     field_ = config.setup.make_field(TEST1)
     results = {}
     for method in TEST1_METHODS:
+        if progress:
+            progress(f"test1 {method} alpha={alpha:.3g} (chosen)")
         result = run_plan(method, TEST1, alpha, True, config.test1_iterations, config)
         distances = compute_last_link_distances(field_, result.path)
+        settle = find_settle_iteration(result.distance_to_goal)
+        first_joint = result.steps[:, 0]  # (k,) step i leads from configuration i to i + 1
         results[method] = Test1Method(
             alpha=alpha,
             min_reach_distance=float(distances.min() - config.setup.rho0),
-            first_joint_sign_changes=count_sign_changes(result.steps[:, 0]),
+            first_joint_sign_changes=count_sign_changes(first_joint),
+            approach_sign_changes=count_sign_changes(first_joint[:settle]),
+            settle_iteration=settle,
             iterations=result.iterations,
             reached=result.reached,
             collided=result.collided,
             result=result,
             last_link_distances=distances,
         )
+        if progress:
+            progress(f"test1 {method} done", done=True)
     return results
 
 
@@ -334,6 +446,8 @@ def run_test2(
             return summary.reached and not summary.collided
 
         alpha, found = search_alpha(admissible, config)
+        if progress:
+            progress(f"test2{' normalised' if normalized else ''} {method} alpha={alpha:.3g} (chosen)")
         result = run_plan(method, TEST2, alpha, normalized, budget, config)
         results[method] = Test2Method(
             alpha=alpha,
@@ -343,4 +457,6 @@ def run_test2(
             search=AlphaSearch(alpha, found, tuple(trials)),
             result=result,
         )
+        if progress:
+            progress(f"test2{' normalised' if normalized else ''} {method} done", done=True)
     return results

@@ -1,4 +1,4 @@
-"""``results.json`` and ``report.md``: our figures beside the paper's, with the acceptance checks."""
+"""``results.json`` and ``report.md``: our numbers beside the paper's (Tables 2 and 4), with the acceptance checks."""
 
 from __future__ import annotations
 
@@ -10,7 +10,15 @@ from typing import Any
 
 import numpy as np
 
-from agents.reproduction.experiments import CONFIG_REASONS, ReproductionConfig, RunSummary, Test1Method, Test2Method
+from agents.reproduction.experiments import (
+    CONFIG_REASONS,
+    SETTLE_PROGRESS,
+    SETTLE_WINDOW,
+    ReproductionConfig,
+    RunSummary,
+    Test1Method,
+    Test2Method,
+)
 from controllers.paper import PARAMETER_REASONS
 
 #: The paper's figures (Tables 2 and 4).
@@ -21,11 +29,18 @@ FIRST_ORDER_FACTOR = 10
 
 
 def test1_json(results: dict[str, Test1Method]) -> dict[str, dict[str, Any]]:
-    """The ``test1`` block of ``results.json``."""
+    """The ``test1`` block of ``results.json``.
+
+    ``first_joint_sign_changes`` counts over the whole run,
+    ``first_joint_sign_changes_approach`` before ``settle_iteration``
+    (``None``: the run never settled, and the two counts are equal).
+    """
     return {
         method: {
             "min_reach_distance": r.min_reach_distance,
             "first_joint_sign_changes": r.first_joint_sign_changes,
+            "first_joint_sign_changes_approach": r.approach_sign_changes,
+            "settle_iteration": r.settle_iteration,
             "iterations": r.iterations,
             "collided": r.collided,
             "alpha": r.alpha,
@@ -71,11 +86,13 @@ def check_acceptance(
             f"{test1['newton'].min_reach_distance:.4f} m vs {test1['gradient'].min_reach_distance:.4f} m",
         )
     )
+    newton1, gradient1 = test1["newton"], test1["gradient"]
     rows.append(
         (
-            "Test 1: Newton's first joint changes sign less often than gradient descent's",
-            test1["newton"].first_joint_sign_changes < test1["gradient"].first_joint_sign_changes,
-            f"{test1['newton'].first_joint_sign_changes} vs {test1['gradient'].first_joint_sign_changes}",
+            "Test 1: Newton's first joint changes sign less often than gradient descent's while approaching the goal",
+            newton1.approach_sign_changes < gradient1.approach_sign_changes,
+            f"{newton1.approach_sign_changes:,} vs {gradient1.approach_sign_changes:,} "
+            f"(whole run: {newton1.first_joint_sign_changes:,} vs {gradient1.first_joint_sign_changes:,})",
         )
     )
     collided = [r.collided for r in test1.values()] + [r.collided for r in test2.values()]
@@ -141,19 +158,27 @@ def write_report(
         f"Newton and gradient descent in the normalised form of eqs. 7-9, both at alpha = {test1['newton'].alpha:.4g} rad:",
         f"the largest step size for which neither enters a rho0 zone in {config.test1_iterations:,} iterations.",
         "",
-        "| method | min reach distance rho(15,j) - rho0 [m] | paper [m] | sign changes of the first joint's step "
-        "| iterations | reached goal |",
-        "|---|---|---|---|---|---|",
+        "| method | min reach distance rho(15,j) - rho0 [m] | paper [m] | first-joint sign changes, approach phase "
+        "| settles at iteration | first-joint sign changes, whole run | iterations | reached goal |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for method, r in test1.items():
+        settle = f"{r.settle_iteration:,}" if r.settle_iteration is not None else "does not settle"
         lines.append(
-            f"| {method} | {r.min_reach_distance:.4f} | {PAPER_TABLE2[method]:.4f} | {r.first_joint_sign_changes} | "
-            f"{r.iterations:,} | {'yes' if r.reached else 'no'} |"
+            f"| {method} | {r.min_reach_distance:.4f} | {PAPER_TABLE2[method]:.4f} | {r.approach_sign_changes:,} | {settle} | "
+            f"{r.first_joint_sign_changes:,} | {r.iterations:,} | {'yes' if r.reached else 'no'} |"
         )
     lines += [
         "",
-        "The sign changes are counted over the whole run. With a normalised step the arm cannot stop: once it",
-        "settles it steps back and forth by alpha, so a settled method adds a sign change nearly every iteration.",
+        "The sign changes are those of the first joint's step (figs. 5-6). With a normalised step the arm cannot",
+        "stop: once it arrives it steps back and forth by alpha, and the step changes sign nearly every iteration. So",
+        "the acceptance check counts them over the approach phase, the steps before the run settles. With b_k the",
+        "closest the end effector has come to the goal up to iteration k, the run settles at the first iteration s",
+        f"after which no window of {SETTLE_WINDOW} iterations brings b more than {SETTLE_PROGRESS * 1e3:g} mm closer",
+        f"(b_i - b_(i+{SETTLE_WINDOW}) <= {SETTLE_PROGRESS * 1e3:g} mm for every i >= s); a run that still gets closer in",
+        "its last window has not settled, and its approach phase is the whole run (`find_settle_iteration` in",
+        "`agents/reproduction/experiments.py`).",
+        *_unsettled_notes(test1),
         "",
         "## Test 2 (Table 4, fig. 9)",
         "",
@@ -207,6 +232,21 @@ def write_report(
     ]
     path.write_text("\n".join(lines))
     return path
+
+
+def _unsettled_notes(test1: dict[str, Test1Method]) -> list[str]:
+    # Why a method has no settle iteration: how much closer its last window still brought it.
+    notes = []
+    for method, r in test1.items():
+        distance = r.result.distance_to_goal
+        if r.settle_iteration is None and len(distance) > SETTLE_WINDOW:
+            closest = np.minimum.accumulate(distance)
+            gained = (closest[-SETTLE_WINDOW - 1] - closest[-1]) * 1e3
+            notes.append(
+                f"{method} does not settle: its last {SETTLE_WINDOW} iterations still brought it {gained:.1f} mm closer "
+                f"(to {distance[-1]:.3f} m)."
+            )
+    return ["", *notes] if notes else []
 
 
 def _outcome(trial: RunSummary) -> str:
