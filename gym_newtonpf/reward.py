@@ -52,6 +52,7 @@ which :func:`compute_reward` refuses with a message that says so).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -110,17 +111,18 @@ class RewardParams:
             )
 
 
-def _info_array(info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | NDArray[Any], key: str, size: int) -> NDArray[np.float64]:
-    # A single info dict (one transition) or a batch of them, as SB3's HER passes.
-    items = [info] if isinstance(info, Mapping) else info
-    if any(key not in item for item in items):
-        raise ValueError(
-            f"compute_reward needs the step's info with the keys {INFO_KEYS}, got one without {key!r}; "
-            "with SB3's HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}, which stores them"
-        )
-    if isinstance(info, Mapping):
-        return np.broadcast_to(np.asarray(info[key], dtype=np.float64), (size, *np.shape(info[key])))
+def _info_array(info: Sequence[Mapping[str, Any]] | NDArray[Any], key: str, size: int) -> NDArray[np.float64]:
+    # A batch of info dicts, as SB3's HER passes them.
+    if any(key not in item for item in info):
+        raise ValueError(_missing(key))
     return np.array([item[key] for item in info], dtype=np.float64).reshape((size, *np.shape(info[0][key])))
+
+
+def _missing(key: str) -> str:
+    return (
+        f"compute_reward needs the step's info with the keys {INFO_KEYS}, got one without {key!r}; "
+        "with SB3's HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}, which stores them"
+    )
 
 
 def shortfall(min_clearance: NDArray[np.float64], safety_margin: float) -> NDArray[np.float64]:
@@ -129,8 +131,49 @@ def shortfall(min_clearance: NDArray[np.float64], safety_margin: float) -> NDArr
 
 
 def goal_distance(achieved_goal: NDArray[np.floating[Any]], desired_goal: NDArray[np.floating[Any]]) -> NDArray[np.float64]:
-    """``(B,)`` distances [m] between ``(B, 3)`` positions: the one formula for the reward and ``is_success``."""
-    return np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64), axis=-1)
+    """``(B,)`` distances [m] between ``(B, 3)`` positions.
+
+    Written out as :math:`\\sqrt{(d_x^2 + d_y^2) + d_z^2}` rather than left to a
+    reduction, so that :func:`point_distance`, its one-transition twin, rounds
+    exactly alike: the step reward and HER's batched reward agree bit for bit.
+    """
+    d = np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64)
+    return np.sqrt((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2])
+
+
+def point_distance(achieved_goal: NDArray[np.floating[Any]], desired_goal: NDArray[np.floating[Any]]) -> float:
+    """The distance [m] between two ``(3,)`` positions, rounded exactly as :func:`goal_distance` rounds it."""
+    dx = float(achieved_goal[0]) - float(desired_goal[0])
+    dy = float(achieved_goal[1]) - float(desired_goal[1])
+    dz = float(achieved_goal[2]) - float(desired_goal[2])
+    return math.sqrt((dx * dx + dy * dy) + dz * dz)
+
+
+def transition_reward(
+    distance: float,
+    previous_distance: float,
+    min_clearance: float,
+    previous_min_clearance: float,
+    collision: bool,
+    params: RewardParams,
+) -> float:
+    """The reward of one transition from its distances to the goal [m], clearances [m] and collision flag.
+
+    Every env step calls it, so it works on floats; it computes exactly what
+    :func:`compute_reward` computes for a batch, operation for operation.
+    """
+    success = distance <= params.tolerance and not collision
+    if params.reward_type == "sparse":
+        return float(success) - float(collision)
+    margin = params.safety_margin
+    before = min(1.0, max(0.0, 1.0 - previous_min_clearance / margin))
+    after = min(1.0, max(0.0, 1.0 - min_clearance / margin))
+    return (
+        (previous_distance - distance) / params.distance_scale
+        + params.clearance_weight * (before - after)
+        + params.success_bonus * float(success)
+        - params.collision_penalty * float(collision)
+    )
 
 
 def compute_reward(
@@ -150,24 +193,34 @@ def compute_reward(
     Returns:
         A float for one transition, else ``(B,)`` rewards.
     """
-    achieved = np.asarray(achieved_goal, dtype=np.float64)
-    single = achieved.ndim == 1
-    achieved = np.atleast_2d(achieved)
+    if isinstance(info, Mapping) and np.ndim(achieved_goal) > 1:
+        info = [info] * len(achieved_goal)  # one info for a whole batch
+    if isinstance(info, Mapping):
+        missing = [key for key in INFO_KEYS if key not in info]
+        if missing:
+            raise ValueError(_missing(missing[0]))
+        return transition_reward(
+            point_distance(achieved_goal, desired_goal),
+            point_distance(info["previous_achieved_goal"], desired_goal),
+            float(info["min_clearance"]),
+            float(info["previous_min_clearance"]),
+            bool(info["collision"]),
+            params,
+        )
+    achieved = np.atleast_2d(np.asarray(achieved_goal, dtype=np.float64))
     desired = np.atleast_2d(np.asarray(desired_goal, dtype=np.float64))
     size = len(achieved)
     distance = goal_distance(achieved, desired)
     collision = _info_array(info, "collision", size) > 0.0
     success = (distance <= params.tolerance) & ~collision
     if params.reward_type == "sparse":
-        reward = success.astype(np.float64) - collision.astype(np.float64)
-    else:
-        previous = goal_distance(_info_array(info, "previous_achieved_goal", size), desired)
-        before = shortfall(_info_array(info, "previous_min_clearance", size), params.safety_margin)
-        after = shortfall(_info_array(info, "min_clearance", size), params.safety_margin)
-        reward = (
-            (previous - distance) / params.distance_scale
-            + params.clearance_weight * (before - after)
-            + params.success_bonus * success
-            - params.collision_penalty * collision
-        )
-    return float(reward[0]) if single else reward
+        return success.astype(np.float64) - collision.astype(np.float64)
+    previous = goal_distance(_info_array(info, "previous_achieved_goal", size), desired)
+    before = shortfall(_info_array(info, "previous_min_clearance", size), params.safety_margin)
+    after = shortfall(_info_array(info, "min_clearance", size), params.safety_margin)
+    return (
+        (previous - distance) / params.distance_scale
+        + params.clearance_weight * (before - after)
+        + params.success_bonus * success
+        - params.collision_penalty * collision
+    )
