@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--quiet", action="store_true", help="no progress bar")
     reproduce.set_defaults(handler=_reproduce)
 
-    from agents.evaluation import CONTROLLERS
+    from agents.evaluation import CONTROLLERS, TEST_SEED
     from gym_newtonpf.expert import DEFAULT_LOOKAHEAD
 
     evaluation = commands.add_parser(
@@ -105,7 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller", nargs="+", choices=CONTROLLERS, default=["newton"], help="one or more controllers (default: newton)"
     )
     evaluation.add_argument("--episodes", type=int, default=100, help="episodes per controller (default: 100)")
-    evaluation.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
+    evaluation.add_argument(
+        "--seed",
+        type=int,
+        default=TEST_SEED,
+        help=f"seed of the first episode (default: {TEST_SEED:,}, the first test scene; lower seeds served design)",
+    )
     evaluation.add_argument("--env-kwargs", nargs="*", default=[], metavar="K=V", help="extra gym.make keyword arguments")
     evaluation.add_argument(
         "--lookahead",

@@ -59,6 +59,10 @@ from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
 
 CONTROLLERS = (*METHODS, "zero", "random")
+#: First seed of the test scenes, the default of ``newtonpf eval --seed``. The scene sampler, the lookahead and the
+#: gains were designed on seeds below 1,000 (and trials of later issues used seeds near 500,000); every rate the
+#: README publishes comes from seeds from here on, which played no part in any design.
+TEST_SEED = 1_000_000
 #: Joint steps smaller than this [rad] carry no sign for the oscillation count.
 STILL = 1e-6
 
