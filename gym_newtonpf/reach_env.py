@@ -272,6 +272,11 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
     # -- the Gymnasium API --------------------------------------------------------
 
     @property
+    def joint_angles(self) -> NDArray[np.float64]:
+        """``(n,)`` measured joint angles [rad], in float64 (the observation holds them in float32)."""
+        return self._q.copy()
+
+    @property
     def dt(self) -> float:
         """Duration of one control tick [s]."""
         return self.substeps * self.timestep
@@ -309,7 +314,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self._check_open()
         if self.field is None:
             raise RuntimeError("call reset() before step()")
-        command = self._check_action(action)
+        command = self.check_action(action)
         previous = self._q
         self._sim.set_joint_targets(previous + command * self.max_joint_step)
         self._sim.step(self.substeps)
@@ -412,7 +417,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self.scene = scene
         self.field = PotentialField(self.chain, scene.goal, scene.obstacles, self.potential_params)
 
-    def _check_action(self, action: Any) -> NDArray[np.float64]:
+    def check_action(self, action: Any) -> NDArray[np.float64]:
+        """``action`` as a float64 ``(n,)`` array, or ``ValueError`` for a wrong shape, a NaN or an entry outside [-1, 1]."""
         command = np.asarray(action, dtype=np.float64)
         if command.shape != (self.chain.n_joints,):
             raise ValueError(f"action must have shape ({self.chain.n_joints},), got shape {command.shape}")

@@ -1,0 +1,66 @@
+r"""The expert's velocity damper as a safety filter for any policy.
+
+The Newton expert never acts unfiltered: every step it proposes passes the
+velocity damper of :mod:`controllers.damper`, which scales the whole step down
+(keeping its direction) until, to first order, no link closes more than a
+fraction :math:`\eta` of its gap to any obstacle in one tick. :class:`SafetyFilter`
+gives any policy the same filter, so that learned agents can be evaluated with
+and without it, like for like. For the action :math:`a \in [-1, 1]^n` it passes
+
+.. math::
+    a' = s\,a, \qquad s = \max\{\sigma \in [0, 1] : -\sigma\,\hat n_{ij}^\top J_{ij}\,\Delta q_{max}\,a
+    \le \eta\, c_{ij} \ \text{for every pair}\},
+
+computed at the measured configuration. An action that closes no gap too fast
+passes unchanged (:math:`s = 1`); any other is only shortened, never turned.
+``info["safety_filter_scale"]`` reports :math:`s` at every step, so a result can
+say how often the filter acted.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers._validation import check_in_range
+from controllers.damper import compute_damper_scale
+from gym_newtonpf.expert import DAMPER_FRACTION
+from gym_newtonpf.reach_env import ReachEnv
+
+
+class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32]]):
+    """Scale every action by the velocity damper before the env takes it.
+
+    Args:
+        env: A :class:`~gym_newtonpf.ReachEnv`, wrapped or not (``gym.make`` gives one).
+        fraction: :math:`\\eta \\in (0, 1]`, the largest share of any gap one tick may
+            close; the expert's :data:`~gym_newtonpf.expert.DAMPER_FRACTION` by default.
+
+    Raises:
+        ValueError: If ``env`` is not one of ours or ``fraction`` is outside (0, 1].
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], fraction: float = DAMPER_FRACTION) -> None:
+        super().__init__(env)
+        if not isinstance(env.unwrapped, ReachEnv):
+            raise ValueError(f"SafetyFilter needs a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
+        self.fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
+
+    def filter(self, action: NDArray[np.float32]) -> tuple[NDArray[np.float32], float]:
+        """The filtered action for the current state, and the scale :math:`s \\in [0, 1]` it applied."""
+        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        if base.field is None:
+            raise RuntimeError("call reset() before step()")
+        command = base.check_action(action)
+        scale = compute_damper_scale(base.field, base.joint_angles, command * base.max_joint_step, self.fraction)
+        filtered = action if scale == 1.0 else (command * scale).astype(np.float32)
+        return filtered, scale
+
+    def step(self, action: NDArray[np.float32]) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        filtered, scale = self.filter(action)
+        observation, reward, terminated, truncated, info = self.env.step(filtered)
+        info["safety_filter_scale"] = scale
+        return observation, float(reward), terminated, truncated, info

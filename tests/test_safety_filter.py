@@ -1,0 +1,80 @@
+"""The safety filter: the expert's velocity damper for any policy."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.evaluation import RandomPolicy
+from gym_newtonpf.expert import DAMPER_FRACTION
+from gym_newtonpf.safety_filter import SafetyFilter
+
+
+def test_a_safe_action_passes_unchanged() -> None:
+    env = SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"))
+    env.reset(seed=0)
+    for action in (np.zeros(15, dtype=np.float32), np.full(15, 1e-3, dtype=np.float32)):
+        filtered, scale = env.filter(action)
+        assert scale == 1.0 and filtered is action
+    _, _, _, _, info = env.step(np.zeros(15, dtype=np.float32))
+    assert info["safety_filter_scale"] == 1.0
+    env.close()
+
+
+def test_the_filter_only_shortens_and_keeps_every_gap_from_closing_too_fast(rng: np.random.Generator) -> None:
+    env = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"))
+    base = env.unwrapped
+    acted = 0
+    for seed in range(4):
+        env.reset(seed=seed)
+        for _ in range(25):
+            action = rng.uniform(-1.0, 1.0, 15).astype(np.float32)
+            filtered, scale = env.filter(action)
+            assert 0.0 <= scale <= 1.0
+            np.testing.assert_allclose(filtered, scale * action, rtol=1e-6, atol=1e-7)  # the same direction, not longer
+            acted += scale < 1.0
+            # The damper's promise, checked by a second method: the gaps' rates of change by central differences.
+            q, step = base.joint_angles, filtered.astype(np.float64) * base.max_joint_step
+            gaps = base.field.compute_obstacle_distances(q) - base.potential_params.obstacles.rho0
+            h = 1e-4
+            rate = (base.field.compute_obstacle_distances(q + h * step) - base.field.compute_obstacle_distances(q - h * step)) / (
+                2 * h
+            )
+            assert np.all(-rate <= DAMPER_FRACTION * gaps + 1e-6)
+            _, _, terminated, truncated, _ = env.step(filtered)  # the filter's own step would do the same
+            if terminated or truncated:
+                break
+    assert acted > 0, "no action needed filtering: the check above was empty"
+    env.close()
+
+
+def test_the_filter_keeps_random_actions_out_of_the_obstacles() -> None:
+    crashes = {}
+    for filtered in (False, True):
+        env = gym.make("NewtonPF/PlanarReachTest2-v1")
+        env = SafetyFilter(env) if filtered else env
+        policy, crashes[filtered] = RandomPolicy(env, 0), 0
+        for seed in range(4):
+            observation, _ = env.reset(seed=seed)
+            while True:
+                observation, _, terminated, truncated, info = env.step(policy.predict(observation)[0])
+                if terminated or truncated:
+                    crashes[filtered] += int(info["collision"])
+                    break
+        env.close()
+    assert crashes[False] >= 3 and crashes[True] == 0, crashes
+
+
+def test_the_filter_checks_what_it_wraps() -> None:
+    with pytest.raises(ValueError, match="SafetyFilter needs a gym_newtonpf ReachEnv, got CartPoleEnv"):
+        SafetyFilter(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="fraction"):
+        SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"), fraction=0.0)
+    env = SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"))
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(15, dtype=np.float32))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action entries must lie in \[-1, 1\]"):
+        env.step(np.full(15, 2.0, dtype=np.float32))
+    env.close()
