@@ -5,12 +5,17 @@ obstacle. A per-tick controller needs an online rule instead. For the step
 :math:`\Delta q` of any inner controller, :class:`BoundedController` returns
 
 .. math::
-    \Delta q' = s_{damp}\, s_{cap}\, \Delta q, \qquad
+    \Delta q' = s_{damp}\, \Big(\mathrm{clip}(q + s_{cap}\, \Delta q,\, q^{min},\, q^{max}) - q\Big), \qquad
     s_{cap} = \min\!\Big(1, \frac{\Delta q_{max}}{\lVert \Delta q \rVert_\infty}\Big),
 
 where :math:`s_{damp} \in [0, 1]` is the velocity damper of
-:mod:`controllers.damper` evaluated for :math:`s_{cap}\,\Delta q`. Scaling the
-whole step keeps its direction, which clipping each joint separately would not.
+:mod:`controllers.damper` evaluated for the clipped step. Scaling the whole
+step keeps its direction, which clipping each joint separately would not; the
+clip to the joint limits changes only a joint that would pass its limit, which
+the arm's joint would stop anyway (PyBullet's do), so that the damper judges the
+motion the arm will really make. Without it, a joint held at :math:`-\pi` made
+the other links move in a way the damper never checked, and the expert
+collided (hard scene, seed 1,000,434).
 This is the rule by which the expert of :mod:`gym_newtonpf.expert` turns a
 controller's step into an action, and by which :mod:`controllers.lookahead`
 predicts what that expert will do.
@@ -56,6 +61,13 @@ class BoundedController:
         largest = float(np.abs(step).max())
         if largest > self.max_joint_step:
             step = step * (self.max_joint_step / largest)
+        # A joint cannot pass its limit (a simulator's or a robot's joint stops there): clip each joint's share
+        # first, so that the damper judges, and the lookahead's model predicts, the motion the arm will make.
+        q = np.asarray(q, dtype=np.float64)
+        limits = self.field.chain.joint_limits
+        target = q + step
+        if np.any(target < limits[:, 0]) or np.any(target > limits[:, 1]):  # rare: leave every other step bit for bit
+            step = np.clip(target, limits[:, 0], limits[:, 1]) - q
         step = step * compute_damper_scale(self.field, q, step, self.damper_fraction)
         return ControlStep(step, update.diagnostics)
 

@@ -51,6 +51,21 @@ def test_bounded_step_is_the_inner_step_capped_then_damped(rng: np.random.Genera
     assert capped_any and damped_any
 
 
+def test_bounded_step_stops_each_joint_at_its_limit() -> None:
+    field = paper_field()
+    bounded = bounded_newton(field)
+    q = np.zeros(15)
+    q[14] = np.pi  # the last joint on its upper limit, folded back on the arm
+    free = bounded.compute_step(q).step
+    inner = NewtonController(field, 1.0).compute_step(q).step
+    assert inner[14] > 0.0  # the unbounded step would push the last joint past its limit
+    assert free[14] == 0.0 and np.all(q + free <= field.chain.joint_limits[:, 1])
+    cap = min(1.0, MAX_STEP / np.abs(inner).max())
+    clipped = inner * cap
+    clipped[14] = 0.0
+    np.testing.assert_allclose(free, clipped * compute_damper_scale(field, q, clipped, 0.5), rtol=1e-12, atol=1e-15)
+
+
 def test_bounded_controller_rejects_bad_arguments() -> None:
     inner = NewtonController(paper_field(), 1.0)
     with pytest.raises(ValueError, match="max_joint_step"):
