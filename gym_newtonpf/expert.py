@@ -48,6 +48,7 @@ exactly.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -62,6 +63,7 @@ from controllers.gradient import GradientController
 from controllers.lookahead import Route, choose_route
 from controllers.momentum import MomentumController
 from controllers.newton import NewtonController
+from controllers.potentials.params import PotentialParams
 
 #: Step sizes of the built-in experts. Far from the goal all three propose steps larger
 #: than the action bound and are limited by it alike; near the goal Newton's full step
@@ -106,6 +108,9 @@ class ControllerPolicy:
             scene always gets the same route.
         horizon: Steps per episode the lookahead plans for, >= 1; by default the
             env's registered ``max_episode_steps`` (:data:`DEFAULT_HORIZON` if none).
+        potential_params: The expert's own gains and radii, on the env's scene; by
+            default the env's (``env.field``). Its :math:`\rho_0` is where the expert
+            and its damper believe the forbidden zones begin.
 
     """
 
@@ -118,6 +123,7 @@ class ControllerPolicy:
         lookahead: int = DEFAULT_LOOKAHEAD,
         seed: int = 0,
         horizon: int | None = None,
+        potential_params: PotentialParams | None = None,
     ) -> None:
         if method not in EXPERT_STEP_SIZES:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -132,6 +138,9 @@ class ControllerPolicy:
         self.tolerance = float(base.reward_params.tolerance)
         self.n_joints = int(base.chain.n_joints)
         self.horizon = _registered_horizon(env, self._vectorised) if horizon is None else check_positive_int("horizon", horizon)
+        if potential_params is not None and not isinstance(potential_params, PotentialParams):
+            raise ValueError(f"potential_params must be PotentialParams or None, got {type(potential_params).__name__}")
+        self.potential_params = potential_params
         self._episodes: list[_Episode | None] = []
 
     @property
@@ -195,10 +204,13 @@ class ControllerPolicy:
             episode = self._episodes[index]
             if episode is None or episode.count != count:
                 # A new episode: a fresh controller, so no momentum or route carries over.
+                if self.potential_params is not None:
+                    field = dataclasses.replace(field, params=self.potential_params)
                 controller, route = self._plan(field, q, self.horizon)
                 episode = self._episodes[index] = _Episode(count, controller, route)
             elif episode.off_course(q):
                 # The robot left the predicted path (chaotic methods amplify float32 rounding): plan the rest again.
+                field = episode.controller.field
                 episode.controller, episode.route = self._plan(field, q, max(1, self.horizon - episode.tick))
                 episode.route_tick, episode.replans = episode.tick, episode.replans + 1
             actions[index] = self._action(episode.controller, q)

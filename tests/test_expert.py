@@ -224,3 +224,32 @@ def test_overlay_writes_the_state_and_holds_the_outcome(tmp_path: Path) -> None:
     assert outcome_of({"collision": False, "is_success": False}, False) is None
     with pytest.raises(ValueError, match="outcome must be one of"):
         annotate(plain[0], [], outcome="crash")
+
+
+def test_the_expert_can_bring_its_own_gains() -> None:
+    from controllers.paper import PAPER_SETUP
+    from controllers.potentials.params import PotentialParams, RepulsionParams
+
+    env = gym.make("NewtonPF/PlanarReachTest2-v1")
+    paper = PAPER_SETUP.potential_params
+    wide = PotentialParams(paper.attraction, RepulsionParams(1e-3, paper.obstacles.rho0, 0.15))
+
+    def clearance(policy: ControllerPolicy) -> tuple[list[np.ndarray], float]:
+        observation, _ = env.reset(seed=0)
+        actions, closest = [], np.inf
+        for _ in range(40):
+            action, _ = policy.predict(observation)
+            observation, _, terminated, truncated, info = env.step(action)
+            actions.append(action)
+            closest = min(closest, info["min_clearance"])
+            if terminated or truncated:
+                break
+        return actions, closest
+
+    default, same = clearance(ControllerPolicy(env, "newton")), clearance(ControllerPolicy(env, "newton", potential_params=paper))
+    assert all(np.array_equal(a, b) for a, b in zip(default[0], same[0], strict=True))
+    keeping = clearance(ControllerPolicy(env, "newton", potential_params=wide))
+    assert keeping[1] > default[1] + 0.005  # a stronger, wider barrier keeps the arm farther from the circles
+    with pytest.raises(ValueError, match="potential_params must be PotentialParams or None"):
+        ControllerPolicy(env, "newton", potential_params={"gain": 1.0})  # type: ignore[arg-type]
+    env.close()
