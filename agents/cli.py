@@ -3,7 +3,8 @@
 Subcommands:
 
 * ``reproduce``: the paper's Test 1 and Test 2 (``agents.reproduction``);
-* ``eval``: score controllers on an environment (``agents.evaluation``).
+* ``eval``: score controllers on an environment (``agents.evaluation``);
+* ``expert-sweep``: the Newton expert's success against clearance over its gains (``agents.expert_sweep``).
 
 Later issues add ``train`` and ``compare``.
 
@@ -19,6 +20,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
+
+from gym_newtonpf import ENV_IDS
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -74,6 +77,25 @@ def _eval(args: argparse.Namespace) -> int:
     return 130 if summaries[-1].get("interrupted") else 0
 
 
+def _expert_sweep(args: argparse.Namespace) -> int:
+    from agents.expert_sweep import run_sweep, sweep_cells, write_outputs
+    from controllers._validation import check_positive_int
+
+    check_positive_int("episodes", args.episodes)
+    check_positive_int("seed", args.seed, minimum=0)
+    check_positive_int("workers", args.workers)
+    for lookahead in args.lookahead:
+        check_positive_int("lookahead", lookahead, minimum=0)
+    for env_id in args.envs:
+        if env_id not in ENV_IDS:
+            raise ValueError(f"--envs takes our ids ({', '.join(ENV_IDS)}), got {env_id!r}")
+    cells = sweep_cells(args.envs, args.lookahead)
+    results = run_sweep(args.out, cells, args.episodes, args.seed, args.workers, progress=not args.quiet)
+    for name, path in write_outputs(args.out, results).items():
+        print(f"{name}: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``newtonpf``."""
     parser = _Parser(prog="newtonpf", description="Newton potential-field control: experiments and benchmarks.")
@@ -122,6 +144,23 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--gif", type=Path, help="folder for a GIF of each controller's first episode")
     evaluation.add_argument("--quiet", action="store_true", help="no progress bar")
     evaluation.set_defaults(handler=_eval)
+
+    from agents.expert_sweep import SWEEP_ENVS, VALIDATION_SEED
+
+    sweep = commands.add_parser(
+        "expert-sweep",
+        help="the Newton expert's success against clearance over its repulsion gains",
+        description="Evaluate Newton over a grid of k_rep and rho1 on the validation scenes; write sweep.json, "
+        "sweep.md and front.png. Finished cells are kept in OUT/cells; a rerun resumes.",
+    )
+    sweep.add_argument("--out", type=Path, default=Path("results/expert_sweep"), help="output folder")
+    sweep.add_argument("--envs", nargs="+", default=list(SWEEP_ENVS), help="levels (default: easy, medium, hard)")
+    sweep.add_argument("--lookahead", nargs="+", type=int, default=[16, 0], help="lookahead settings (default: 16 0)")
+    sweep.add_argument("--episodes", type=int, default=100, help="episodes per cell (default: 100)")
+    sweep.add_argument("--seed", type=int, default=VALIDATION_SEED, help=f"first validation seed (default: {VALIDATION_SEED:,})")
+    sweep.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.set_defaults(handler=_expert_sweep)
     return parser
 
 

@@ -6,7 +6,7 @@ number of steps, the end-effector path length, the oscillation count and the
 policy's decision time per step; the summary has the form::
 
     {"env_id", "controller", "episodes", "seed", "success_rate", "success_ci95": [low, high],
-     "collision_rate", "collision_ci95": [low, high], "min_clearance": {"mean", "p05", "min"},
+     "collision_rate", "collision_ci95": [low, high], "min_clearance": {"mean", "p05", "p10", "min"},
      "mean_steps", "mean_path_length", "oscillation_index", "step_time_us": {"median", "p95"},
      "per_episode": [...]}
 
@@ -54,6 +54,7 @@ from tqdm.auto import tqdm
 import gym_newtonpf  # (registers the ids)
 from agents.statistics import wilson_interval
 from controllers._validation import check_positive_int
+from controllers.potentials.params import PotentialParams
 from gym_newtonpf.expert import DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
 from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
@@ -99,10 +100,15 @@ class RandomPolicy:
         return self.rng.uniform(low, high, _batch_shape(observation, self.space.shape)).astype(np.float32), state
 
 
-def make_policy(name: str, env: Any, seed: int, lookahead: int = DEFAULT_LOOKAHEAD) -> Any:
-    """The policy called ``name`` (one of :data:`CONTROLLERS`) acting in ``env``; ``lookahead`` applies to the controllers."""
+def make_policy(
+    name: str, env: Any, seed: int, lookahead: int = DEFAULT_LOOKAHEAD, potential_params: PotentialParams | None = None
+) -> Any:
+    """The policy called ``name`` (one of :data:`CONTROLLERS`) acting in ``env``.
+
+    ``lookahead`` and ``potential_params`` (the expert's own gains; the env's by default) apply to the controllers.
+    """
     if name in METHODS:
-        return ControllerPolicy(env, name, lookahead=lookahead, seed=seed)
+        return ControllerPolicy(env, name, lookahead=lookahead, seed=seed, potential_params=potential_params)
     if name == "zero":
         return ZeroPolicy(env)
     if name == "random":
@@ -214,6 +220,7 @@ def summarise(
         "min_clearance": {
             "mean": float(clearances.mean()) if clearances.size else None,
             "p05": float(np.percentile(clearances, 5)) if clearances.size else None,
+            "p10": float(np.percentile(clearances, 10)) if clearances.size else None,
             "min": float(clearances.min()) if clearances.size else None,
         },
         "mean_steps": float(np.mean([r.steps for r in records])),
@@ -239,13 +246,15 @@ def evaluate(
     progress: bool = True,
     on_episode: Callable[[EpisodeRecord], None] | None = None,
     lookahead: int = DEFAULT_LOOKAHEAD,
+    potential_params: PotentialParams | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``controller`` on ``episodes`` episodes of ``env_id``, episode ``i`` seeded ``seed + i``.
 
     With ``gif_dir``, the first episode is also written as a GIF (rendered in a
     second env, so that rendering never slows the timed steps). Interrupted with
     Ctrl-C, it returns the summary of the finished episodes, marked ``"interrupted"``.
-    ``lookahead`` is passed to the controllers (:class:`~gym_newtonpf.expert.ControllerPolicy`).
+    ``lookahead`` and ``potential_params`` are passed to the controllers
+    (:class:`~gym_newtonpf.expert.ControllerPolicy`).
     """
     # Checked here, before the env exists, because zero and random never build a ControllerPolicy.
     check_positive_int("episodes", episodes)
@@ -255,7 +264,7 @@ def evaluate(
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
     kwargs = dict(env_kwargs or {})
     env = make_env(env_id, **kwargs)
-    policy = make_policy(controller, env, seed, lookahead)
+    policy = make_policy(controller, env, seed, lookahead, potential_params)
     reported_lookahead = lookahead if controller in METHODS else None
     records: list[EpisodeRecord] = []
     interrupted = False
@@ -280,7 +289,7 @@ def evaluate(
             name = env_id.replace("/", "_")
             record_episode(
                 render_env,
-                make_policy(controller, render_env, seed, lookahead),
+                make_policy(controller, render_env, seed, lookahead, potential_params),
                 seed,
                 gif_dir / f"{name}_{controller}_seed{seed}.gif",
                 every=2,

@@ -157,7 +157,7 @@ def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Pa
     assert keys <= set(first)
     assert first["lookahead"] == 16 and sum(first["routes"].values()) == 2
     assert all(e["route"] in ("direct", "waypoint", "none found") for e in first["per_episode"])
-    assert set(first["min_clearance"]) == {"mean", "p05", "min"} and set(first["step_time_us"]) == {"median", "p95"}
+    assert set(first["min_clearance"]) == {"mean", "p05", "p10", "min"} and set(first["step_time_us"]) == {"median", "p95"}
     assert [e["seed"] for e in first["per_episode"]] == [11, 12]
     plain = evaluate("NewtonPF/PlanarReachEasy-v1", "newton", episodes=1, seed=11, progress=False, lookahead=0)
     assert plain["lookahead"] == 0 and plain["plan_time_ms"] is None and plain["routes"] is None
