@@ -10,12 +10,14 @@ Later issues add ``train`` and ``compare``.
 
 Bad input (an unknown env id, a count out of range, a bad ``--env-kwargs``) ends
 the command with one line on stderr, naming the value and the valid range, and
-exit status 2, as argparse does for its own errors.
+exit status 2, as argparse does for its own errors. Every ``ValueError`` is taken
+for bad input; ``NEWTONPF_TRACEBACK=1`` shows its traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -172,7 +174,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.handler(args))
     except ValueError as error:
         # Our bad-input errors are ValueErrors that name the value and the range: one line, not a traceback.
-        parser.exit(2, f"newtonpf {args.command}: error: {error}\n")
+        # NEWTONPF_TRACEBACK=1 shows the traceback instead, for a ValueError that is a bug rather than bad input.
+        if os.environ.get("NEWTONPF_TRACEBACK"):
+            raise
+        parser.exit(2, f"newtonpf {args.command}: error: {error} (NEWTONPF_TRACEBACK=1 shows where)\n")
 
 
 if __name__ == "__main__":

@@ -61,9 +61,11 @@ from gym_newtonpf.recording import record_episode
 
 CONTROLLERS = (*METHODS, "zero", "random")
 #: First seed of the test scenes, the default of ``newtonpf eval --seed``. The scene sampler, the lookahead and the
-#: gains were designed on seeds below 1,000 (and trials of later issues used seeds near 500,000); every rate the
-#: README publishes comes from seeds from here on, which played no part in any design.
-TEST_SEED = 1_000_000
+#: gains were designed on seeds below 1,000; trials of later issues used seeds near 500,000, the expert sweep uses
+#: the validation seeds from 900,000 (agents.expert_sweep), and the first test block, from 1,000,000, showed two
+#: faults that were then fixed (a collision at a joint limit, and waypoint draws shared by every scene), so it
+#: counts as design too. Every rate the README publishes comes from seeds from here on.
+TEST_SEED = 2_000_000
 #: Joint steps smaller than this [rad] carry no sign for the oscillation count.
 STILL = 1e-6
 
@@ -310,6 +312,12 @@ def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:
     """
     if env_id not in gym.registry:
         raise ValueError(f"env {env_id!r} is not registered; ours are {', '.join(gym_newtonpf.ENV_IDS)}")
+    entry_point = gym.spec(env_id).entry_point
+    if entry_point not in (ReachEnv, f"{ReachEnv.__module__}:{ReachEnv.__name__}"):
+        # Checked before making it: another env's constructor would fail on our kwargs, or not at all.
+        raise ValueError(
+            f"env {env_id!r} is not a gym_newtonpf environment ({entry_point}); ours are {', '.join(gym_newtonpf.ENV_IDS)}"
+        )
     try:
         env = gym.make(env_id, **kwargs)
     except TypeError as error:
@@ -319,32 +327,26 @@ def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:
         if not unknown:
             raise
         raise ValueError(f"env kwargs {unknown} are not arguments of {env_id}; valid: {', '.join(valid)}") from error
-    if not isinstance(env.unwrapped, ReachEnv):
-        env.close()
-        raise ValueError(
-            f"env {env_id!r} is not a gym_newtonpf environment ({type(env.unwrapped).__name__}); "
-            f"ours are {', '.join(gym_newtonpf.ENV_IDS)}"
-        )
     return env
 
 
 def format_rate(rate: float, interval: Sequence[float]) -> str:
-    """``"97% [93, 99]"``: a rate and its 95 % interval, in percent."""
-    return f"{rate:.0%} [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
+    """``"93.5% [91.9, 94.9]"``: a rate and its 95 % interval, in percent."""
+    return f"{100 * rate:.1f}% [{100 * interval[0]:.1f}, {100 * interval[1]:.1f}]"
 
 
 def format_table(summaries: Sequence[dict[str, Any]]) -> str:
     """A plain-text comparison table, one row per controller; rates with their 95 % Wilson intervals."""
     header = (
-        f"{'controller':<10} {'success [95% CI]':>17} {'collision [95% CI]':>18} {'min clear [m]':>14} {'steps':>7} "
+        f"{'controller':<10} {'success [95% CI]':>20} {'collision [95% CI]':>20} {'min clear [m]':>14} {'steps':>7} "
         f"{'path [m]':>9} {'oscillation':>11} {'step [us]':>10} {'via waypoint':>12}"
     )
     rows = [header, "-" * len(header)]
     for s in summaries:
         clearance = s["min_clearance"]["min"]
         rows.append(
-            f"{s['controller']:<10} {format_rate(s['success_rate'], s['success_ci95']):>17} "
-            f"{format_rate(s['collision_rate'], s['collision_ci95']):>18} "
+            f"{s['controller']:<10} {format_rate(s['success_rate'], s['success_ci95']):>20} "
+            f"{format_rate(s['collision_rate'], s['collision_ci95']):>20} "
             f"{(f'{clearance:.4f}' if clearance is not None else '-'):>14} {s['mean_steps']:>7.1f} "
             f"{s['mean_path_length']:>9.2f} {s['oscillation_index']:>11.3f} {s['step_time_us']['median']:>10.0f} "
             f"{(str(s['routes']['waypoint']) if s['lookahead'] else '-'):>12}"

@@ -11,8 +11,9 @@ in local minima more often. This sweep measures that trade-off.
 reactive expert, on each random level, is one cell: ``episodes`` episodes on the
 validation scenes (seeds from :data:`VALIDATION_SEED`, disjoint from the test
 scenes of :data:`agents.evaluation.TEST_SEED` and from the design seeds below 1,000).
-Each finished cell is written to ``OUT/cells/<key>.json`` at once (atomically), and
-a rerun skips it, so an interrupted sweep loses nothing it had finished.
+Each finished cell is written to ``OUT/cells/<key>_n<episodes>_s<seed>.json`` at once
+(atomically), and a rerun with the same episodes and seed skips it, so an
+interrupted sweep loses nothing it had finished.
 
 **Outputs** in ``OUT``: ``sweep.json`` (every cell), ``sweep.md`` (a table per
 level and mode, the Pareto front marked) and ``front.png`` (success against the
@@ -116,20 +117,25 @@ def run_sweep(
     """Run every cell not yet in ``out/cells`` (``workers`` processes), then return all the cells' results in order."""
     folder = out / "cells"
     folder.mkdir(parents=True, exist_ok=True)
-    todo = [cell for cell in cells if not (folder / f"{cell.key}.json").exists()]
+
+    def path(cell: SweepCell) -> Path:
+        # The sample size and seeds are part of the name: a rerun with others never mixes in these cells.
+        return folder / f"{cell.key}_n{episodes}_s{seed}.json"
+
+    todo = [cell for cell in cells if not path(cell).exists()]
     with tqdm(total=len(cells), initial=len(cells) - len(todo), desc="expert sweep", unit="cell", disable=not progress) as bar:
         if workers == 1:
             for cell in todo:
-                _write_atomically(folder / f"{cell.key}.json", run_cell(cell, episodes, seed))
+                _write_atomically(path(cell), run_cell(cell, episodes, seed))
                 bar.update(1)
         else:
             with ProcessPoolExecutor(workers) as pool:
                 futures = {pool.submit(run_cell, cell, episodes, seed): cell for cell in todo}
                 for future in as_completed(futures):
-                    _write_atomically(folder / f"{futures[future].key}.json", future.result())
+                    _write_atomically(path(futures[future]), future.result())
                     bar.set_postfix_str(futures[future].key)
                     bar.update(1)
-    return [json.loads((folder / f"{cell.key}.json").read_text()) for cell in cells]
+    return [json.loads(path(cell).read_text()) for cell in cells]
 
 
 def on_front(results: Sequence[dict[str, Any]]) -> list[bool]:

@@ -15,7 +15,7 @@ clip to the joint limits changes only a joint that would pass its limit, which
 the arm's joint would stop anyway (PyBullet's do), so that the damper judges the
 motion the arm will really make. Without it, a joint held at :math:`-\pi` made
 the other links move in a way the damper never checked, and the expert
-collided (hard scene, seed 1,000,434).
+collided (hard scene, seed 1,000,434 of the first test block).
 This is the rule by which the expert of :mod:`gym_newtonpf.expert` turns a
 controller's step into an action, and by which :mod:`controllers.lookahead`
 predicts what that expert will do.

@@ -28,8 +28,9 @@ runs the bounded controller in its own model, from the episode's first
 observed configuration, for the episode's length
 (:func:`controllers.lookahead.choose_route`). If the model says it will not
 reach the goal (a local minimum of the potential), it tries up to ``K`` random
-waypoints, drawn from a generator seeded with ``seed`` anew for every plan,
-and acts with the first that leads to the goal: the same controller, heading
+waypoints, drawn from a generator seeded anew for every plan with ``seed``
+and the scene's goal (:meth:`ControllerPolicy.waypoint_rng`), and acts with
+the first that leads to the goal: the same controller, heading
 for the waypoint first. ``lookahead=0`` is the plain reactive controller.
 Either way every action comes from the controller on the measured
 configuration; the lookahead only chooses where to aim first. All methods get
@@ -104,8 +105,9 @@ class ControllerPolicy:
         step_size: :math:`\\alpha`; :data:`EXPERT_STEP_SIZES` by default.
         lookahead: Waypoints to try in the model when the direct route would not
             reach the goal, >= 0; 0 is the plain reactive controller.
-        seed: Seeds the waypoint draws, anew for every episode, so the same
-            scene always gets the same route.
+        seed: Seeds the waypoint draws with the scene's goal, anew for every
+            plan, so the same scene always gets the same route and different
+            scenes get their own candidates.
         horizon: Steps per episode the lookahead plans for, >= 1; by default the
             env's registered ``max_episode_steps`` (:data:`DEFAULT_HORIZON` if none).
         potential_params: The expert's own gains and radii, on the env's scene; by
@@ -167,11 +169,22 @@ class ControllerPolicy:
         """Forget the controllers' state (momentum, route)."""
         self._episodes = []
 
+    def waypoint_rng(self, field: PotentialField) -> np.random.Generator:
+        """The generator of a plan's waypoints: seeded by ``seed`` and the bits of ``field``'s goal.
+
+        Seeded anew for every plan, so the same scene and configuration always get the
+        same route. The goal is in the seed so that each scene draws its own candidates:
+        with ``seed`` alone every scene tried the same draws, and the expert's success
+        on a set of scenes hung on that one draw (94.5 % to 99 % on the same 200 medium
+        test scenes for four seeds).
+        """
+        goal_words = np.frombuffer(np.ascontiguousarray(field.goal, dtype=np.float64).tobytes(), dtype=np.uint32)
+        return np.random.default_rng([self.seed, *goal_words.tolist()])
+
     def _plan(self, field: PotentialField, q: NDArray[np.float64], horizon: int) -> tuple[Controller, Route | None]:
         if self.lookahead == 0:
             return self.make_controller(field), None
-        # Seeded anew for every plan: the same scene and configuration always get the same route.
-        rng = np.random.default_rng(self.seed)
+        rng = self.waypoint_rng(field)
         route = choose_route(
             self.make_controller, field, q, rng, n_waypoints=self.lookahead, horizon=horizon, tolerance=self.tolerance
         )

@@ -98,7 +98,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
 
     ## Episode end
 
-    ``terminated`` on success (end effector within ``tolerance``) and on collision
+    ``terminated`` on success (end effector within ``tolerance``, without a collision) and on collision
     (a link inside a forbidden zone, at the tick or anywhere on the joint-space
     motion between two ticks, certified by :mod:`controllers.sweep`). Truncation
     comes from ``TimeLimit`` (``max_episode_steps`` at registration).
@@ -227,6 +227,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             raise ValueError(f"potential_params must be PotentialParams or None, got {type(self.potential_params).__name__}")
         if scene == "random":
             self._check_random_scenes_fit()
+        else:
+            self._check_scene(paper_scene(scene, self.chain.n_joints))  # a short arm cannot reach the paper's goals
         self.render_mode = render_mode
         self.render_width = check_positive_int("render_width", render_width)
         self.render_height = check_positive_int("render_height", render_height)
@@ -447,7 +449,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         # Before the step; at reset, the current values.
         previous_achieved = achieved if first else self._achieved
         previous_clearance = min_clearance if first else self._clearance
-        self._achieved, self._distance = achieved, distance
+        # A copy: a wrapper may edit the observation in place, and the next step's info must not change with it.
+        self._achieved, self._distance = achieved.copy(), distance
         self._clearance = min_clearance
         self._episode_min_clearance = min(self._episode_min_clearance, min_clearance)
         observation = {

@@ -43,8 +43,10 @@ success, -1 on a collision, 0 otherwise. The same order holds trivially: a
 crash returns -1, a safe failure 0, a success +1.
 
 For HER, what does not depend on the goal (the clearances and the collision
-flag) and the previous end-effector position come from ``info``; the step
-reward is computed by the same batched function, so the two agree bit for bit.
+flag) and the previous end-effector position come from ``info``. The env's step
+reward comes from :func:`transition_reward`, the scalar twin of the batched
+:func:`compute_reward`, which does the same float64 operations in the same
+order, so the two agree bit for bit.
 SB3's ``HerReplayBuffer`` passes the stored infos with the relabelled goals only
 with ``replay_buffer_kwargs={"copy_info_dict": True}`` (without it, empty dicts,
 which :func:`compute_reward` refuses with a message that says so).

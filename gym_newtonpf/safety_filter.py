@@ -13,6 +13,8 @@ and without it, like for like. For the action :math:`a \in [-1, 1]^n` it passes
 
 computed at the measured configuration. An action that closes no gap too fast
 passes unchanged (:math:`s = 1`); any other is only shortened, never turned.
+As in the expert, :math:`s` is computed for the motion the arm will make: a
+joint that would pass its limit stops there, so its share is left out.
 ``info["safety_filter_scale"]`` reports :math:`s` at every step, so a result can
 say how often the filter acted.
 """
@@ -55,9 +57,20 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         if base.field is None:
             raise RuntimeError("call reset() before step()")
         command = base.check_action(action)
-        scale = compute_damper_scale(base.field, base.joint_angles, command * base.max_joint_step, self.fraction)
+        q, step = base.joint_angles, command * base.max_joint_step
+        # As the expert's BoundedController does: a joint at its limit stays there, so judge the motion without it.
+        limits = base.chain.joint_limits
+        target = q + step
+        if np.any(target < limits[:, 0]) or np.any(target > limits[:, 1]):
+            step = np.clip(target, limits[:, 0], limits[:, 1]) - q
+        scale = compute_damper_scale(base.field, q, step, self.fraction)
         filtered = action if scale == 1.0 else (command * scale).astype(np.float32)
         return filtered, scale
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        observation, info = self.env.reset(seed=seed, options=options)
+        info["safety_filter_scale"] = 1.0  # nothing filtered yet; the key is in every info
+        return observation, info
 
     def step(self, action: NDArray[np.float32]) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         filtered, scale = self.filter(action)

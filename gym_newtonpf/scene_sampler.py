@@ -89,7 +89,7 @@ DIFFICULTIES = {
 
 def check_difficulty(difficulty: str) -> Difficulty:
     """The :class:`Difficulty` called ``difficulty``, or ``ValueError`` listing the valid names."""
-    if difficulty not in DIFFICULTIES:
+    if not isinstance(difficulty, str) or difficulty not in DIFFICULTIES:
         raise ValueError(f"difficulty must be one of {sorted(DIFFICULTIES)}, got {difficulty!r}")
     return DIFFICULTIES[difficulty]
 

@@ -41,7 +41,7 @@ def test_the_grid_holds_the_papers_gains_and_validation_is_apart_from_test() -> 
 def test_a_sweep_resumes_without_redoing_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     cells = sweep.sweep_cells(["NewtonPF/PlanarReachEasy-v1"], [0])[:3]
     first = sweep.run_sweep(tmp_path, cells, episodes=1, progress=False)
-    (tmp_path / "cells" / f"{cells[1].key}.json").unlink()  # as if killed before this cell finished
+    (tmp_path / "cells" / f"{cells[1].key}_n1_s{sweep.VALIDATION_SEED}.json").unlink()  # as if killed before it finished
     calls: list[str] = []
     original = sweep.run_cell
 
@@ -54,6 +54,7 @@ def test_a_sweep_resumes_without_redoing_finished_cells(tmp_path: Path, monkeypa
     assert calls == [cells[1].key]
     strip = lambda rs: [{k: v for k, v in r.items() if k not in ("step_time_us", "plan_time_ms")} for r in rs]  # noqa: E731
     assert strip(first) == strip(second)  # the same seeds give the same episodes
+    assert sweep.run_sweep(tmp_path, cells[:1], episodes=2, progress=False)[0]["episodes"] == 2  # never the 1-episode cell
     paths = sweep.write_outputs(tmp_path, second)
     assert json.loads(paths["json"].read_text())["front"] and paths["plot"].stat().st_size > 0
     assert "k_rep" in paths["markdown"].read_text()

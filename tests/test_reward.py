@@ -145,15 +145,15 @@ def all_ones(env: gym.Env[Any, Any]) -> Callable[[Any], NDArray[np.float32]]:
 
 def record(
     env: gym.Env[Any, Any], seed: int, act: Callable[[Any], NDArray[np.float32]]
-) -> tuple[list[tuple[Any, ...]], float, dict[str, Any]]:
+) -> tuple[list[tuple[Any, ...]], list[float], dict[str, Any]]:
     observation, _ = env.reset(seed=seed)
-    transitions, total = [], 0.0
+    transitions, rewards = [], []
     while True:
         observation, reward, terminated, truncated, info = env.step(act(observation))
         transitions.append((observation["achieved_goal"], observation["desired_goal"], info))
-        total += float(reward)
+        rewards.append(float(reward))
         if terminated or truncated:
-            return transitions, total, info
+            return transitions, rewards, info
 
 
 def policies(env: gym.Env[Any, Any], seed: int) -> dict[str, Callable[[Any], NDArray[np.float32]]]:
@@ -186,9 +186,11 @@ def test_orders_hold_over_real_episodes_of_every_id_and_reward_type() -> None:
         base = env.unwrapped
         for seed in range(3):
             for name, act in policies(env, seed).items():
-                transitions, total, info = record(env, seed, act)
-                # The env's own reward type is the step reward; both are recomputed from the transitions, as HER would.
-                np.testing.assert_allclose(total, episode_return(transitions, base.reward_params), rtol=0, atol=1e-12)
+                transitions, rewards, info = record(env, seed, act)
+                # Every step reward, crashes and arrivals included, is what HER's batched form recomputes, bit for bit.
+                achieved, desired = np.array([t[0] for t in transitions]), np.array([t[1] for t in transitions])
+                batch = compute_reward(achieved, desired, [t[2] for t in transitions], base.reward_params)
+                np.testing.assert_array_equal(batch, rewards)
                 for kind in REWARD_TYPES:
                     params = RewardParams(
                         kind, base.reward_params.tolerance, base.reward_params.safety_margin, base.reward_params.distance_scale

@@ -78,3 +78,20 @@ def test_the_filter_checks_what_it_wraps() -> None:
     with pytest.raises(ValueError, match=r"action entries must lie in \[-1, 1\]"):
         env.step(np.full(15, 2.0, dtype=np.float32))
     env.close()
+
+
+def test_the_filter_leaves_out_a_joint_held_at_its_limit() -> None:
+    from controllers.damper import compute_damper_scale
+
+    env = SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"))
+    start = np.zeros(15)
+    start[14] = np.pi  # the last joint on its upper limit
+    env.reset(seed=0, options={"start": start})
+    base = env.unwrapped
+    action = np.full(15, -1.0, dtype=np.float32)
+    action[14] = 1.0  # pushes the held joint further, which it cannot go
+    _, scale = env.filter(action)
+    motion = action.astype(np.float64) * base.max_joint_step
+    motion[14] = 0.0
+    assert scale == compute_damper_scale(base.field, base.joint_angles, motion, DAMPER_FRACTION)
+    env.close()
