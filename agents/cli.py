@@ -115,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--quiet", action="store_true", help="no progress bar")
     reproduce.set_defaults(handler=_reproduce)
 
-    from agents.evaluation import CONTROLLERS, TEST_SEED
+    from agents.evaluation import CONTROLLERS
+    from agents.seeds import TEST_SEED
     from gym_newtonpf.expert import DEFAULT_LOOKAHEAD
 
     evaluation = commands.add_parser(
@@ -147,7 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--quiet", action="store_true", help="no progress bar")
     evaluation.set_defaults(handler=_eval)
 
-    from agents.expert_sweep import SWEEP_ENVS, VALIDATION_SEED
+    from agents.expert_sweep import SWEEP_ENVS
+    from agents.seeds import VALIDATION_SEED
 
     sweep = commands.add_parser(
         "expert-sweep",

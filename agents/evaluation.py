@@ -60,12 +60,6 @@ from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
 
 CONTROLLERS = (*METHODS, "zero", "random")
-#: First seed of the test scenes, the default of ``newtonpf eval --seed``. The scene sampler, the lookahead and the
-#: gains were designed on seeds below 1,000; trials of later issues used seeds near 500,000, the expert sweep uses
-#: the validation seeds from 900,000 (agents.expert_sweep), and the first test block, from 1,000,000, showed two
-#: faults that were then fixed (a collision at a joint limit, and waypoint draws shared by every scene), so it
-#: counts as design too. Every rate the README publishes comes from seeds from here on.
-TEST_SEED = 2_000_000
 #: Joint steps smaller than this [rad] carry no sign for the oscillation count.
 STILL = 1e-6
 

@@ -9,8 +9,8 @@ in local minima more often. This sweep measures that trade-off.
 **Cells.** Every combination of :data:`REPULSION_GAINS` and :data:`INFLUENCE_RADII`
 (the forbidden zone :math:`\\rho_0` stays the env's), for the lookahead and the
 reactive expert, on each random level, is one cell: ``episodes`` episodes on the
-validation scenes (seeds from :data:`VALIDATION_SEED`, disjoint from the test
-scenes of :data:`agents.evaluation.TEST_SEED` and from the design seeds below 1,000).
+validation scenes (seeds from :data:`agents.seeds.VALIDATION_SEED`, disjoint from
+the test and design seeds; :mod:`agents.seeds` lists the ranges).
 Each finished cell is written to ``OUT/cells/<key>_n<episodes>_s<seed>.json`` at once
 (atomically), and a rerun with the same episodes and seed skips it, so an
 interrupted sweep loses nothing it had finished.
@@ -36,6 +36,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from agents.seeds import VALIDATION_SEED
 from controllers.paper import PAPER_SETUP
 from controllers.potentials.params import PotentialParams, RepulsionParams
 
@@ -45,8 +46,6 @@ REPULSION_GAINS = (1e-5, 1e-4, 1e-3, 1e-2)
 INFLUENCE_RADII = (0.10, 0.15, 0.20)
 #: The random levels.
 SWEEP_ENVS = ("NewtonPF/PlanarReachEasy-v1", "NewtonPF/PlanarReach-v1", "NewtonPF/PlanarReachHard-v1")
-#: First seed of the validation scenes: for choosing gains and models, never for published figures.
-VALIDATION_SEED = 900_000
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import pytest
 
 import agents.expert_sweep as sweep
 from agents.cli import main
-from agents.evaluation import TEST_SEED
+from agents.seeds import TEST_SEED, TRAINING_SEEDS
 
 
 def result(env: str, lookahead: int, success: float, p10: float) -> dict[str, Any]:
@@ -35,7 +35,8 @@ def test_the_grid_holds_the_papers_gains_and_validation_is_apart_from_test() -> 
     assert len(cells) == 3 * 2 * len(sweep.REPULSION_GAINS) * len(sweep.INFLUENCE_RADII) == len({c.key for c in cells})
     paper = [c for c in cells if c.repulsion_gain == 1e-5 and c.rho1 == 0.1]
     assert len(paper) == 6 and paper[0].potential_params() == sweep.PAPER_SETUP.potential_params
-    assert 1000 <= sweep.VALIDATION_SEED and sweep.VALIDATION_SEED + 100_000 <= TEST_SEED
+    # Design (< 1,000), training, validation and test ranges never overlap.
+    assert 1000 <= TRAINING_SEEDS[0] < TRAINING_SEEDS[1] <= sweep.VALIDATION_SEED and sweep.VALIDATION_SEED + 100_000 <= TEST_SEED
 
 
 def test_a_sweep_resumes_without_redoing_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

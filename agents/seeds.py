@@ -1,0 +1,24 @@
+"""Which scene seeds serve what: design, training, validation and test never overlap.
+
+A method looks better on the scenes it was designed or tuned on, so every published
+figure comes from the test seeds, which nothing was designed, trained or selected on.
+
+| seeds | use |
+|---|---|
+| 0 to 999 | design of the scene sampler, the lookahead and the gains |
+| :data:`TRAINING_SEEDS` | training (issue 8's agents) |
+| around 500,000 | trials in the issues |
+| :data:`VALIDATION_SEED` to 999,999 | validation: choosing the expert's gains, models and checkpoints |
+| 1,000,000 to 1,999,999 | the first test block: it showed two faults, since fixed (a collision at a joint
+  limit, and waypoint draws shared by every scene), so it counts as design |
+| from :data:`TEST_SEED` | test: every rate the README publishes |
+"""
+
+from __future__ import annotations
+
+#: Seeds from which training scenes are drawn: ``range(*TRAINING_SEEDS)``.
+TRAINING_SEEDS = (1_000, 400_000)
+#: First seed of the validation scenes.
+VALIDATION_SEED = 900_000
+#: First seed of the test scenes, the default of ``newtonpf eval --seed``.
+TEST_SEED = 2_000_000
