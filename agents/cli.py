@@ -52,7 +52,8 @@ def _eval(args: argparse.Namespace) -> int:
 
     kwargs = parse_env_kwargs(args.env_kwargs)
     summaries = []
-    for controller in args.controller:
+    runs = [(controller, None) for controller in args.controller] + [("agent", spec) for spec in args.agent]
+    for controller, agent in runs:
         summaries.append(
             evaluate(
                 args.env,
@@ -63,6 +64,7 @@ def _eval(args: argparse.Namespace) -> int:
                 gif_dir=args.gif,
                 progress=not args.quiet,
                 lookahead=args.lookahead,
+                agent=agent,
             )
         )
         if summaries[-1].get("interrupted"):
@@ -135,6 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=TEST_SEED,
         help=f"seed of the first episode (default: {TEST_SEED:,}, the first test scene; lower seeds served design)",
+    )
+    evaluation.add_argument(
+        "--agent",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="trained SB3 agents to score beside the controllers: a model zip, or ALGO:PATH (ppo, sac, td3)",
     )
     evaluation.add_argument("--env-kwargs", nargs="*", default=[], metavar="K=V", help="extra gym.make keyword arguments")
     evaluation.add_argument(

@@ -7,7 +7,7 @@ policy's decision time per step; the summary has the form::
 
     {"env_id", "controller", "episodes", "seed", "success_rate", "success_ci95": [low, high],
      "collision_rate", "collision_ci95": [low, high], "min_clearance": {"mean", "p05", "p10", "min"},
-     "mean_steps", "mean_path_length", "oscillation_index", "step_time_us": {"median", "p95"},
+     "mean_return", "mean_steps", "mean_path_length", "oscillation_index", "step_time_us": {"median", "p95"},
      "per_episode": [...]}
 
 The ``*_ci95`` entries are 95 % Wilson score intervals over the episodes
@@ -136,6 +136,7 @@ class EpisodeRecord:
     step_times_us: list[float]
     route: str | None = None
     replans: int = 0
+    episode_return: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         record = {k: v for k, v in self.__dict__.items() if k != "step_times_us"}
@@ -154,7 +155,7 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
     joint_steps, times = [], []
     n = env.unwrapped.chain.n_joints  # type: ignore[attr-defined]
     ee = np.asarray(observation["achieved_goal"], dtype=np.float64)
-    path_length, steps = 0.0, 0
+    path_length, steps, total = 0.0, 0, 0.0
     route: str | None = None
     while True:
         start = time.perf_counter()
@@ -162,8 +163,9 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
         times.append(1e6 * (time.perf_counter() - start))
         if steps == 0:
             route = _route_name(policy)
-        observation, _, terminated, truncated, info = env.step(action)
+        observation, reward, terminated, truncated, info = env.step(action)
         steps += 1
+        total += float(reward)
         joint_steps.append(np.asarray(observation["observation"][n : 2 * n], dtype=np.float64))
         next_ee = np.asarray(observation["achieved_goal"], dtype=np.float64)
         path_length += float(np.linalg.norm(next_ee - ee))
@@ -182,6 +184,7 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
         step_times_us=times,
         route=route,
         replans=int(sum(getattr(policy, "replans", [0]))),
+        episode_return=total,
     )
 
 
@@ -219,6 +222,7 @@ def summarise(
             "p10": float(np.percentile(clearances, 10)) if clearances.size else None,
             "min": float(clearances.min()) if clearances.size else None,
         },
+        "mean_return": float(np.mean([r.episode_return for r in records])),
         "mean_steps": float(np.mean([r.steps for r in records])),
         "mean_path_length": float(np.mean([r.path_length for r in records])),
         "oscillation_index": float(np.mean([r.oscillation_index for r in records])),
@@ -243,6 +247,7 @@ def evaluate(
     on_episode: Callable[[EpisodeRecord], None] | None = None,
     lookahead: int = DEFAULT_LOOKAHEAD,
     potential_params: PotentialParams | None = None,
+    agent: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``controller`` on ``episodes`` episodes of ``env_id``, episode ``i`` seeded ``seed + i``.
 
@@ -250,17 +255,33 @@ def evaluate(
     second env, so that rendering never slows the timed steps). Interrupted with
     Ctrl-C, it returns the summary of the finished episodes, marked ``"interrupted"``.
     ``lookahead`` and ``potential_params`` are passed to the controllers
-    (:class:`~gym_newtonpf.expert.ControllerPolicy`).
+    (:class:`~gym_newtonpf.expert.ControllerPolicy`). With ``controller="agent"``,
+    ``agent`` names a trained SB3 model (``PATH`` or ``ALGO:PATH``,
+    :func:`agents.loading.load_agent`), scored on the same seeds, metrics and JSON;
+    its summary's ``controller`` is ``"agent:<spec>"``, with its ``algorithm``.
     """
     # Checked here, before the env exists, because zero and random never build a ControllerPolicy.
     check_positive_int("episodes", episodes)
     check_positive_int("seed", seed, minimum=0)
     lookahead = check_positive_int("lookahead", lookahead, minimum=0)
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    if controller not in (*CONTROLLERS, "agent"):
+        raise ValueError(f"controller must be one of {CONTROLLERS} or 'agent', got {controller!r}")
+    if (controller == "agent") != (agent is not None):
+        raise ValueError(f"agent (a model to load) goes with controller='agent' and only then, got {controller!r} and {agent!r}")
     kwargs = dict(env_kwargs or {})
     env = make_env(env_id, **kwargs)
-    policy = make_policy(controller, env, seed, lookahead, potential_params)
+    extra: dict[str, Any] = {}
+    if agent is not None:
+        from agents.loading import load_agent
+
+        try:
+            extra["algorithm"], policy = load_agent(agent, env)
+        except BaseException:
+            env.close()
+            raise
+        controller = f"agent:{agent}"
+    else:
+        policy = make_policy(controller, env, seed, lookahead, potential_params)
     reported_lookahead = lookahead if controller in METHODS else None
     records: list[EpisodeRecord] = []
     interrupted = False
@@ -278,8 +299,8 @@ def evaluate(
     if not records:
         raise KeyboardInterrupt
     if interrupted:
-        return {**summarise(env_id, controller, seed, records, reported_lookahead), "interrupted": True}
-    if gif_dir is not None:
+        return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra, "interrupted": True}
+    if gif_dir is not None and agent is None:
         render_env = make_env(env_id, render_mode="rgb_array", **kwargs)
         try:
             name = env_id.replace("/", "_")
@@ -294,7 +315,7 @@ def evaluate(
             )
         finally:
             render_env.close()
-    return summarise(env_id, controller, seed, records, reported_lookahead)
+    return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra}
 
 
 def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:

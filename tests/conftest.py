@@ -56,3 +56,11 @@ def random_chain(rng: np.random.Generator, n: int, link_radius: float = 0.02) ->
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20260213)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _sb3_logs_in_a_temporary_folder(tmp_path_factory: pytest.TempPathFactory) -> None:
+    # SB3's logger makes a dated folder under the system's temp directory for every model, even when it writes nothing.
+    import os
+
+    os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3_logs"))

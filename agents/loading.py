@@ -1,0 +1,66 @@
+"""Load a trained stable-baselines3 agent from its ``.zip``, for ``newtonpf eval --agent``.
+
+SB3 needs the algorithm's class to load a model, and its zip does not name the
+algorithm outright. :func:`infer_algorithm` reads it from the saved ``data``:
+the policy's module names SAC and TD3 (``stable_baselines3.sac.policies``, ...),
+and PPO is the on-policy algorithm with a ``clip_range``. ``ALGO:PATH`` (for
+example ``sac:runs/agent.zip``) names it explicitly.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+#: The algorithms an agent may come from, by name; their classes are imported on use (torch is an extra).
+ALGORITHMS = ("ppo", "sac", "td3")
+
+
+def _algorithm_class(name: str) -> Any:
+    import stable_baselines3
+
+    return {"ppo": stable_baselines3.PPO, "sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3}[name]
+
+
+def infer_algorithm(path: Path) -> str:
+    """The algorithm (one of :data:`ALGORITHMS`) that saved the SB3 model at ``path``.
+
+    Raises:
+        ValueError: If ``path`` is not an SB3 zip, or its algorithm is not one of ours.
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as error:
+        raise ValueError(f"--agent {str(path)!r} is not a stable-baselines3 model zip ({error})") from error
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for name in ("sac", "td3"):
+        if f"stable_baselines3.{name}." in module:
+            return name
+    if "clip_range" in data:
+        return "ppo"
+    raise ValueError(
+        f"cannot tell which algorithm saved {str(path)!r} (policy module {module!r}); "
+        f"name it as ALGO:PATH, ALGO one of {ALGORITHMS}"
+    )
+
+
+def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
+    """The SB3 model named by ``spec`` (``PATH`` or ``ALGO:PATH``) and its algorithm's name.
+
+    Args:
+        spec: A model zip, optionally prefixed by its algorithm.
+        env: Passed to SB3's ``load`` (it checks the spaces); ``None`` to skip.
+
+    Raises:
+        ValueError: If the file is missing, not an SB3 zip, or of another algorithm.
+    """
+    name, separator, rest = spec.partition(":")
+    algorithm, path = (name.lower(), Path(rest)) if separator and name.lower() in ALGORITHMS else (None, Path(spec))
+    if not path.is_file():
+        raise ValueError(f"--agent {str(path)!r} is not a file")
+    algorithm = algorithm or infer_algorithm(path)
+    model = _algorithm_class(algorithm).load(path, env=env, device="cpu")
+    return algorithm, model
