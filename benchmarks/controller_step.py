@@ -37,13 +37,13 @@ for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _machine import machine  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from controllers import GradientController, NewtonController, PotentialField, Sphere, forward_kinematics, plan, planar_arm  # noqa: E402
@@ -155,16 +155,6 @@ def hessian_speedups(field: PotentialField, configurations: list[NDArray[np.floa
     return statistics.median(gradient_ratios), statistics.median(value_ratios)
 
 
-def machine() -> dict[str, object]:
-    """What the figures were measured on."""
-    model = ""
-    if Path("/proc/cpuinfo").exists():
-        model = next(
-            (line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines() if "model name" in line), ""
-        )
-    return {"cpu": model or platform.processor(), "python": platform.python_version(), "numpy": np.__version__, "pinned_cpus": 1}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", type=Path, required=True, help="where to write the figures")
@@ -193,7 +183,7 @@ def main() -> None:
         "gradient_step_us": gradient,
         "analytic_vs_fd_hessian_speedup": by_gradient,
         "analytic_vs_fd_value_hessian_speedup": by_value,
-        "machine": machine(),
+        "machine": machine(pinned_cpus=1),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(document, indent=2) + "\n")

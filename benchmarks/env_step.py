@@ -29,13 +29,13 @@ for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
+from _machine import machine  # noqa: E402
 
 import gym_newtonpf  # noqa: E402, F401  (registers the ids)
 from gym_newtonpf.simulation import BulletSim  # noqa: E402
@@ -87,15 +87,6 @@ def time_raw(steps: int, seed: int) -> float:
     return steps / elapsed
 
 
-def machine() -> dict[str, object]:
-    model = ""
-    if Path("/proc/cpuinfo").exists():
-        model = next(
-            (line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines() if "model name" in line), ""
-        )
-    return {"cpu": model or platform.processor(), "python": platform.python_version(), "pinned_cpus": 1}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", type=Path, required=True, help="where to write the figures")
@@ -122,7 +113,7 @@ def main() -> None:
         "overhead_ratio": raw_rate / env_rate,
         "reset_ms": statistics.median(resets),
         "mean_episode_steps": statistics.median(lengths),
-        "machine": machine(),
+        "machine": machine(pinned_cpus=1),
     }
     print(json.dumps(document, indent=2))
     args.json.parent.mkdir(parents=True, exist_ok=True)
