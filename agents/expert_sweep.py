@@ -155,7 +155,9 @@ def on_front(results: Sequence[dict[str, Any]]) -> list[bool]:
 
 
 def format_markdown(results: Sequence[dict[str, Any]]) -> str:
-    """One table per level and mode: gains, success [95 % CI], collisions, p10 and median clearance, front."""
+    """One table per level and mode: gains, success [95 % CI], collisions, p10 and mean clearance, front."""
+    from agents.evaluation import format_rate
+
     flags = on_front(results)
     lines = []
     keys = sorted({(r["cell"]["env_id"], r["cell"]["lookahead"]) for r in results}, key=lambda k: (k[0], -k[1]))
@@ -170,11 +172,10 @@ def format_markdown(results: Sequence[dict[str, Any]]) -> str:
         for r, front in zip(results, flags, strict=True):
             if (r["cell"]["env_id"], r["cell"]["lookahead"]) != (env_id, lookahead):
                 continue
-            low, high = r["success_ci95"]
-            clearance = r["min_clearance"]
+            clearance, success = r["min_clearance"], format_rate(r["success_rate"], r["success_ci95"])
             lines.append(
-                f"| {r['cell']['repulsion_gain']:g} | {r['cell']['rho1']:g} | {100 * r['success_rate']:.0f}% "
-                f"[{100 * low:.0f}, {100 * high:.0f}] | {100 * r['collision_rate']:.1f}% | {1000 * clearance['p10']:.1f} | "
+                f"| {r['cell']['repulsion_gain']:g} | {r['cell']['rho1']:g} | {success} "
+                f"| {100 * r['collision_rate']:.1f}% | {1000 * clearance['p10']:.1f} | "
                 f"{1000 * clearance['mean']:.1f} | {'yes' if front else ''} |"
             )
         lines.append("")

@@ -61,13 +61,10 @@ class BoundedController:
         largest = float(np.abs(step).max())
         if largest > self.max_joint_step:
             step = step * (self.max_joint_step / largest)
-        # A joint cannot pass its limit (a simulator's or a robot's joint stops there): clip each joint's share
-        # first, so that the damper judges, and the lookahead's model predicts, the motion the arm will make.
+        # Stopped at the joint limits first, so that the damper judges, and the lookahead's model predicts,
+        # the motion the arm will make.
         q = np.asarray(q, dtype=np.float64)
-        limits = self.field.chain.joint_limits
-        target = q + step
-        if np.any(target < limits[:, 0]) or np.any(target > limits[:, 1]):  # rare: leave every other step bit for bit
-            step = np.clip(target, limits[:, 0], limits[:, 1]) - q
+        step = self.field.chain.stop_at_limits(q, step)
         step = step * compute_damper_scale(self.field, q, step, self.damper_fraction)
         return ControlStep(step, update.diagnostics)
 

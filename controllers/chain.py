@@ -126,6 +126,19 @@ class SerialChain:
         flat = np.allclose(self.joint_positions[:, 2], 0.0) and np.allclose(self.link_segments[:, :, 2], 0.0)
         return bool(axes_z and rotations_about_z and flat and np.isclose(self.ee_point[2], 0.0))
 
+    def stop_at_limits(self, q: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The ``(n,)`` step [rad] from ``q`` with each joint that would pass its limit stopped on it.
+
+        A joint cannot pass its limit (a simulator's or a robot's joint stops there), so a
+        step that judges or predicts the arm's motion must leave that share out. ``step``
+        itself is returned, bit for bit, when no joint would pass.
+        """
+        target = q + step
+        low, high = self.joint_limits[:, 0], self.joint_limits[:, 1]
+        if np.any(target < low) or np.any(target > high):
+            return np.clip(target, low, high) - q
+        return step
+
     def check_configuration(self, q: ArrayLike, name: str = "q") -> NDArray[np.float64]:
         """Return ``q`` as a read-only ``(n,)`` float array [rad], or raise ``ValueError``."""
         return as_finite_array(name, q, (self.n_joints,))

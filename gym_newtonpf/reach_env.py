@@ -214,10 +214,12 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
                 f"for at most {MAX_BODY_JOINTS} joints per body (the links plus the end effector)"
             )
         self.chain = planar_arm(n_links, link_length, link_radius)
+        # The arm's reach L [m]: the reward's distance scale, the goal check's bound and the camera's framing.
+        self._reach = float(self.chain.link_lengths.sum())
         self.scene_kind = scene
         self.difficulty = check_difficulty(difficulty)
         self.n_obstacles = n_obstacles
-        self.reward_params = RewardParams(reward_type, tolerance, safety_margin, float(self.chain.link_lengths.sum()))
+        self.reward_params = RewardParams(reward_type, tolerance, safety_margin, self._reach)
         self.max_joint_step = check_positive("max_joint_step", max_joint_step)
         self.substeps = check_positive_int("substeps", substeps)
         self.timestep = check_positive("timestep", timestep)
@@ -236,7 +238,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.dt)}
 
         n = self.chain.n_joints
-        reach = float(self.chain.link_lengths.sum()) + 0.5
+        reach = self._reach + 0.5
         size = 6 * n + 3
         low = np.concatenate(
             [np.full(n, -2 * np.pi), np.full(n, -2 * np.pi), np.full(3, -reach), np.full(n, -reach), np.full(3 * n, -reach)]
@@ -254,9 +256,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         with self._sim.no_rendering():
             self._sim.load_arm(self.chain)
             self._sim.add_marker("goal", np.zeros(3), radius=self.reward_params.tolerance)
-        length = float(self.chain.link_lengths.sum())
         self._camera = self._sim.camera(
-            self.render_width, self.render_height, np.array([0.0, 0.45 * length, 0.0]), 3.0 * length, 0.0, -89.99, 22.0
+            self.render_width, self.render_height, np.array([0.0, 0.45 * self._reach, 0.0]), 3.0 * self._reach, 0.0, -89.99, 22.0
         )
         self._sweep_radii = compute_sweep_radii(self.chain)
         self._obstacle_names: list[str] = []
@@ -382,11 +383,10 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             )
         except RuntimeError as error:
             count = self.difficulty.n_obstacles if self.n_obstacles is None else self.n_obstacles
-            length = float(self.chain.link_lengths.sum())
             radii = " to ".join(f"{r:g}" for r in sorted({min(self.difficulty.radii), max(self.difficulty.radii)}))
             raise ValueError(
                 f"the arm is too short for {self.difficulty.name!r} scenes: n_links={self.chain.n_joints} "
-                f"(reach {length:g} m) leaves no room for {count} circles of radius {radii} m in "
+                f"(reach {self._reach:g} m) leaves no room for {count} circles of radius {radii} m in "
                 f"{SCENE_ATTEMPTS} draws; use more links (default 15 of 0.2 m) or fewer obstacles (n_obstacles)"
             ) from error
 
@@ -399,12 +399,11 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         if outside.any():
             j = int(np.argmax(outside))
             raise ValueError(f"start[{j}] = {scene.start[j]:g} rad is outside joint {j}'s limits [{low[j]:g}, {high[j]:g}] rad")
-        reach = float(self.chain.link_lengths.sum())
         offset = float(np.linalg.norm(scene.goal - self.chain.base_position))
-        if offset > reach:
+        if offset > self._reach:
             # The rewards' order rests on it (gym_newtonpf.reward), and no configuration could succeed anyway.
             raise ValueError(
-                f"the goal {scene.goal.tolist()} is {offset:g} m from the base, beyond the arm's reach of {reach:g} m"
+                f"the goal {scene.goal.tolist()} is {offset:g} m from the base, beyond the arm's reach of {self._reach:g} m"
             )
 
     def _make_scene(self) -> Scene:

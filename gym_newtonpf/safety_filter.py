@@ -57,12 +57,9 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         if base.field is None:
             raise RuntimeError("call reset() before step()")
         command = base.check_action(action)
-        q, step = base.joint_angles, command * base.max_joint_step
-        # As the expert's BoundedController does: a joint at its limit stays there, so judge the motion without it.
-        limits = base.chain.joint_limits
-        target = q + step
-        if np.any(target < limits[:, 0]) or np.any(target > limits[:, 1]):
-            step = np.clip(target, limits[:, 0], limits[:, 1]) - q
+        q = base.joint_angles
+        # As the expert's BoundedController does: judge the motion the arm will make, each joint stopped at its limit.
+        step = base.chain.stop_at_limits(q, command * base.max_joint_step)
         scale = compute_damper_scale(base.field, q, step, self.fraction)
         filtered = action if scale == 1.0 else (command * scale).astype(np.float32)
         return filtered, scale

@@ -261,11 +261,6 @@ class BulletSim:
         with contextlib.suppress(pybullet.error):
             self.client.disconnect()
 
-    @property
-    def closed(self) -> bool:
-        """Whether :meth:`close` has been called."""
-        return self._closed
-
 
 @dataclass(frozen=True)
 class Camera:

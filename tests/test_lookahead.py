@@ -162,3 +162,12 @@ def test_choose_route_without_a_way_out_returns_the_direct_route() -> None:
         choose_route(bounded_newton, field, np.zeros(15), np.random.default_rng(0), horizon=0)
     with pytest.raises(ValueError, match="n_waypoints"):
         choose_route(bounded_newton, field, np.zeros(15), np.random.default_rng(0), n_waypoints=-2)
+
+
+def test_stop_at_limits_stops_only_the_joints_that_would_pass() -> None:
+    chain = planar_arm(3, 0.2, 0.01)
+    q, step = np.array([0.0, np.pi - 0.01, -np.pi + 0.01]), np.array([0.02, 0.02, -0.02])
+    np.testing.assert_allclose(chain.stop_at_limits(q, step), [0.02, 0.01, -0.01], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(q + chain.stop_at_limits(q, step), [0.02, np.pi, -np.pi])  # exactly on the limits
+    inside = np.array([0.01, -0.01, 0.0])
+    assert chain.stop_at_limits(q, inside) is inside  # bit for bit when no joint would pass
