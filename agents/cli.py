@@ -4,9 +4,10 @@ Subcommands:
 
 * ``reproduce``: the paper's Test 1 and Test 2 (``agents.reproduction``);
 * ``eval``: score controllers on an environment (``agents.evaluation``);
-* ``expert-sweep``: the Newton expert's success against clearance over its gains (``agents.expert_sweep``).
+* ``expert-sweep``: the Newton expert's success against clearance over its gains (``agents.expert_sweep``);
+* ``train``: train an agent, resumably (``agents.training``).
 
-Later issues add ``train`` and ``compare``.
+A later issue adds ``compare``.
 
 Bad input (an unknown env id, a count out of range, a bad ``--env-kwargs``) ends
 the command with one line on stderr, naming the value and the valid range, and
@@ -64,7 +65,9 @@ def _eval(args: argparse.Namespace) -> int:
                 gif_dir=args.gif,
                 progress=not args.quiet,
                 lookahead=args.lookahead,
+                gains=args.gains,
                 agent=agent,
+                safety_filter=args.safety_filter,
             )
         )
         if summaries[-1].get("interrupted"):
@@ -100,6 +103,30 @@ def _expert_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    import json
+
+    from agents.training import RunSpec, train
+
+    spec = RunSpec(
+        args.algo,
+        args.env,
+        args.seed,
+        args.out,
+        steps=args.steps,
+        config=args.config,
+        n_envs=args.n_envs,
+        safety_filter=args.safety_filter,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+    )
+    if args.env not in ENV_IDS:
+        raise ValueError(f"--env takes our ids ({', '.join(ENV_IDS)}), got {args.env!r}")
+    result = train(spec, progress=not args.quiet)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``newtonpf``."""
     parser = _Parser(prog="newtonpf", description="Newton potential-field control: experiments and benchmarks.")
@@ -119,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from agents.evaluation import CONTROLLERS
     from agents.seeds import TEST_SEED
-    from gym_newtonpf.expert import DEFAULT_LOOKAHEAD
+    from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, EXPERT_GAINS
 
     evaluation = commands.add_parser(
         "eval",
@@ -152,6 +179,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_LOOKAHEAD,
         help=f"waypoints the controllers may try in their model per episode; 0 = plain reactive (default: {DEFAULT_LOOKAHEAD})",
     )
+    evaluation.add_argument(
+        "--gains",
+        choices=EXPERT_GAINS,
+        default=DEFAULT_GAINS,
+        help=f"the controllers' potential gains: margin keeps a 2 cm p10 clearance, paper skims (default: {DEFAULT_GAINS})",
+    )
+    evaluation.add_argument(
+        "--safety-filter", action="store_true", help="pass every action through the expert's velocity damper first"
+    )
     evaluation.add_argument("--json", type=Path, help="write the summary (a list for several controllers)")
     evaluation.add_argument("--gif", type=Path, help="folder for a GIF of each controller's first episode")
     evaluation.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -174,6 +210,28 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(handler=_expert_sweep)
+
+    from agents.training import SB3_RUNS
+
+    training = commands.add_parser(
+        "train",
+        help="train an agent (SB3 RL); rerunning the same command resumes",
+        description="Train with hyperparameters from a zoo-format YAML (agents/configs/ALGO.yml by default), validating "
+        "and checkpointing on the validation scenes; writes OUT/model.zip, OUT/best_model.zip, OUT/metrics.json, "
+        "OUT/config.json and TensorBoard logs. Rerun the same command to resume after an interruption.",
+    )
+    training.add_argument("--algo", required=True, choices=list(SB3_RUNS), help="what to train")
+    training.add_argument("--env", default="NewtonPF/PlanarReach-v1", help="one of our ids (default: NewtonPF/PlanarReach-v1)")
+    training.add_argument("--seed", type=int, default=0, help="run seed: network and training scenes (default: 0)")
+    training.add_argument("--steps", type=int, help="total env steps (default: the config's n_timesteps)")
+    training.add_argument("--out", type=Path, required=True, help="the run's folder")
+    training.add_argument("--config", type=Path, help="a zoo-format YAML (default: agents/configs/ALGO.yml)")
+    training.add_argument("--n-envs", type=int, help="parallel envs (default: the config's n_envs)")
+    training.add_argument("--safety-filter", action="store_true", help="train and validate behind the expert's damper")
+    training.add_argument("--eval-freq", type=int, help="env steps between validations (default: a twentieth of the run)")
+    training.add_argument("--eval-episodes", type=int, default=50, help="validation episodes each time (default: 50)")
+    training.add_argument("--quiet", action="store_true", help="no progress bar")
+    training.set_defaults(handler=_train)
     return parser
 
 

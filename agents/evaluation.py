@@ -55,9 +55,10 @@ import gym_newtonpf  # (registers the ids)
 from agents.statistics import wilson_interval
 from controllers._validation import check_positive_int
 from controllers.potentials.params import PotentialParams
-from gym_newtonpf.expert import DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
+from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
 from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
+from gym_newtonpf.safety_filter import SafetyFilter
 
 CONTROLLERS = (*METHODS, "zero", "random")
 #: Joint steps smaller than this [rad] carry no sign for the oscillation count.
@@ -97,14 +98,14 @@ class RandomPolicy:
 
 
 def make_policy(
-    name: str, env: Any, seed: int, lookahead: int = DEFAULT_LOOKAHEAD, potential_params: PotentialParams | None = None
+    name: str, env: Any, seed: int, lookahead: int = DEFAULT_LOOKAHEAD, gains: str | PotentialParams = DEFAULT_GAINS
 ) -> Any:
     """The policy called ``name`` (one of :data:`CONTROLLERS`) acting in ``env``.
 
-    ``lookahead`` and ``potential_params`` (the expert's own gains; the env's by default) apply to the controllers.
+    ``lookahead`` and ``gains`` (:class:`~gym_newtonpf.expert.ControllerPolicy`'s) apply to the controllers.
     """
     if name in METHODS:
-        return ControllerPolicy(env, name, lookahead=lookahead, seed=seed, potential_params=potential_params)
+        return ControllerPolicy(env, name, lookahead=lookahead, seed=seed, gains=gains)
     if name == "zero":
         return ZeroPolicy(env)
     if name == "random":
@@ -246,16 +247,20 @@ def evaluate(
     progress: bool = True,
     on_episode: Callable[[EpisodeRecord], None] | None = None,
     lookahead: int = DEFAULT_LOOKAHEAD,
-    potential_params: PotentialParams | None = None,
+    gains: str | PotentialParams = DEFAULT_GAINS,
     agent: str | None = None,
+    safety_filter: bool = False,
 ) -> dict[str, Any]:
     """Evaluate ``controller`` on ``episodes`` episodes of ``env_id``, episode ``i`` seeded ``seed + i``.
 
     With ``gif_dir``, the first episode is also written as a GIF (rendered in a
     second env, so that rendering never slows the timed steps). Interrupted with
     Ctrl-C, it returns the summary of the finished episodes, marked ``"interrupted"``.
-    ``lookahead`` and ``potential_params`` are passed to the controllers
-    (:class:`~gym_newtonpf.expert.ControllerPolicy`). With ``controller="agent"``,
+    ``lookahead`` and ``gains`` are passed to the controllers
+    (:class:`~gym_newtonpf.expert.ControllerPolicy`); the summary records them
+    (``"gains"`` is the name, or ``"custom"``). With ``safety_filter``, every action
+    passes :class:`~gym_newtonpf.safety_filter.SafetyFilter` first; the summary's
+    ``"safety_filter"`` says whether it did. With ``controller="agent"``,
     ``agent`` names a trained SB3 model (``PATH`` or ``ALGO:PATH``,
     :func:`agents.loading.load_agent`), scored on the same seeds, metrics and JSON;
     its summary's ``controller`` is ``"agent:<spec>"``, with its ``algorithm``.
@@ -269,8 +274,8 @@ def evaluate(
     if (controller == "agent") != (agent is not None):
         raise ValueError(f"agent (a model to load) goes with controller='agent' and only then, got {controller!r} and {agent!r}")
     kwargs = dict(env_kwargs or {})
-    env = make_env(env_id, **kwargs)
-    extra: dict[str, Any] = {}
+    env = _filtered(make_env(env_id, **kwargs), safety_filter)
+    extra: dict[str, Any] = {"safety_filter": bool(safety_filter)}
     if agent is not None:
         from agents.loading import load_agent
 
@@ -281,7 +286,9 @@ def evaluate(
             raise
         controller = f"agent:{agent}"
     else:
-        policy = make_policy(controller, env, seed, lookahead, potential_params)
+        policy = make_policy(controller, env, seed, lookahead, gains)
+        if isinstance(policy, ControllerPolicy):
+            extra["gains"] = policy.gains if isinstance(policy.gains, str) else "custom"
     reported_lookahead = lookahead if controller in METHODS else None
     records: list[EpisodeRecord] = []
     interrupted = False
@@ -301,12 +308,12 @@ def evaluate(
     if interrupted:
         return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra, "interrupted": True}
     if gif_dir is not None and agent is None:
-        render_env = make_env(env_id, render_mode="rgb_array", **kwargs)
+        render_env = _filtered(make_env(env_id, render_mode="rgb_array", **kwargs), safety_filter)
         try:
             name = env_id.replace("/", "_")
             record_episode(
                 render_env,
-                make_policy(controller, render_env, seed, lookahead, potential_params),
+                make_policy(controller, render_env, seed, lookahead, gains),
                 seed,
                 gif_dir / f"{name}_{controller}_seed{seed}.gif",
                 every=2,
@@ -316,6 +323,10 @@ def evaluate(
         finally:
             render_env.close()
     return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra}
+
+
+def _filtered(env: gym.Env[Any, Any], safety_filter: bool) -> gym.Env[Any, Any]:
+    return SafetyFilter(env) if safety_filter else env
 
 
 def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:

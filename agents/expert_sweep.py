@@ -93,7 +93,7 @@ def run_cell(cell: SweepCell, episodes: int, seed: int) -> dict[str, Any]:
         seed,
         progress=False,
         lookahead=cell.lookahead,
-        potential_params=cell.potential_params(),
+        gains=cell.potential_params(),
     )
     summary.pop("per_episode")
     return {"cell": cell.__dict__, **summary}

@@ -42,6 +42,12 @@ which Newton's method damps and the heavy ball can amplify. When a joint is more
 than :data:`REPLAN_TOLERANCE` from the predicted path, the policy plans the rest
 of the episode again from where the arm is.
 
+**Gains.** The expert's potential need not be the env's: ``gains="margin"``
+(the default) keeps its distance from the obstacles, ``gains="paper"`` uses
+the env's own gains (:data:`controllers.paper.PAPER_SETUP`'s unless the env
+was built with others), and a :class:`~controllers.potentials.params.PotentialParams`
+sets them outright. :data:`EXPERT_GAINS` says where the margin gains come from.
+
 **Episodes.** A new episode is recognised by the env's ``episode_count``
 (also through ``get_attr``), not by the scene, which the paper's tasks repeat
 exactly.
@@ -64,7 +70,42 @@ from controllers.gradient import GradientController
 from controllers.lookahead import Route, choose_route
 from controllers.momentum import MomentumController
 from controllers.newton import NewtonController
-from controllers.potentials.params import PotentialParams
+from controllers.potentials.params import PotentialParams, RepulsionParams
+
+#: The expert's named gains. ``"margin"``: obstacle repulsion :math:`k_{rep} = 10^{-3}`,
+#: :math:`\rho_1 = 0.1` m (the env's :math:`\rho_0` and attraction). On the validation
+#: scenes (``newtonpf expert-sweep``, 100 episodes a cell) it is the most successful point
+#: of the front whose 10th-percentile episode-minimum clearance is at least the env's
+#: 2 cm safety margin on every level: with the lookahead 97 / 91 / 84 % success on easy /
+#: medium / hard at a p10 clearance of 27 / 25 / 21 mm. ``"paper"``: the env's own gains
+#: (:math:`k_{rep} = 10^{-5}`): 99 / 95 / 94 %, but at about 3.4 mm, so that any small
+#: error of a learner that imitates it is a collision.
+EXPERT_GAINS = ("margin", "paper")
+DEFAULT_GAINS = "margin"
+MARGIN_REPULSION_GAIN = 1e-3
+MARGIN_INFLUENCE_RADIUS = 0.1
+
+
+def expert_potential_params(gains: str | PotentialParams, env_params: PotentialParams) -> PotentialParams:
+    """The expert's potential parameters for ``gains`` on an env whose own are ``env_params``.
+
+    Args:
+        gains: A name in :data:`EXPERT_GAINS`, or the parameters themselves.
+        env_params: The env's (``env.potential_params``); ``"margin"`` keeps its
+            attraction and forbidden zone :math:`\rho_0` and sets the obstacle repulsion.
+    """
+    if isinstance(gains, PotentialParams):
+        return gains
+    if gains == "paper":
+        return env_params
+    if gains == "margin":
+        rho0 = env_params.obstacles.rho0
+        if rho0 >= MARGIN_INFLUENCE_RADIUS:
+            raise ValueError(f'gains="margin" needs the env\'s rho0 below {MARGIN_INFLUENCE_RADIUS} m, got {rho0}')
+        repulsion = RepulsionParams(MARGIN_REPULSION_GAIN, rho0, MARGIN_INFLUENCE_RADIUS)
+        return dataclasses.replace(env_params, obstacles=repulsion)
+    raise ValueError(f"gains must be one of {EXPERT_GAINS} or PotentialParams, got {gains!r}")
+
 
 #: Step sizes of the built-in experts. Far from the goal all three propose steps larger
 #: than the action bound and are limited by it alike; near the goal Newton's full step
@@ -110,9 +151,10 @@ class ControllerPolicy:
             scenes get their own candidates.
         horizon: Steps per episode the lookahead plans for, >= 1; by default the
             env's registered ``max_episode_steps`` (:data:`DEFAULT_HORIZON` if none).
-        potential_params: The expert's own gains and radii, on the env's scene; by
-            default the env's (``env.field``). Its :math:`\rho_0` is where the expert
-            and its damper believe the forbidden zones begin.
+        gains: The expert's gains and radii on the env's scene: ``"margin"`` (the
+            default), ``"paper"`` (the env's own) or a ``PotentialParams``
+            (:func:`expert_potential_params`). Its :math:`\rho_0` is where the
+            expert and its damper believe the forbidden zones begin.
 
     """
 
@@ -125,7 +167,7 @@ class ControllerPolicy:
         lookahead: int = DEFAULT_LOOKAHEAD,
         seed: int = 0,
         horizon: int | None = None,
-        potential_params: PotentialParams | None = None,
+        gains: str | PotentialParams = DEFAULT_GAINS,
     ) -> None:
         if method not in EXPERT_STEP_SIZES:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -140,9 +182,9 @@ class ControllerPolicy:
         self.tolerance = float(base.reward_params.tolerance)
         self.n_joints = int(base.chain.n_joints)
         self.horizon = _registered_horizon(env, self._vectorised) if horizon is None else check_positive_int("horizon", horizon)
-        if potential_params is not None and not isinstance(potential_params, PotentialParams):
-            raise ValueError(f"potential_params must be PotentialParams or None, got {type(potential_params).__name__}")
-        self.potential_params = potential_params
+        self.gains = gains if isinstance(gains, PotentialParams) else str(gains)
+        #: The expert's potential parameters (:func:`expert_potential_params`).
+        self.potential_params = expert_potential_params(gains, base.potential_params)
         self._episodes: list[_Episode | None] = []
 
     @property
@@ -217,7 +259,7 @@ class ControllerPolicy:
             episode = self._episodes[index]
             if episode is None or episode.count != count:
                 # A new episode: a fresh controller, so no momentum or route carries over.
-                if self.potential_params is not None:
+                if field.params != self.potential_params:
                     field = dataclasses.replace(field, params=self.potential_params)
                 controller, route = self._plan(field, q, self.horizon)
                 episode = self._episodes[index] = _Episode(count, controller, route)

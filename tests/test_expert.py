@@ -48,8 +48,9 @@ def test_newton_expert_reaches_the_test1_goal_inside_the_env_by_a_waypoint() -> 
 
 def test_the_expert_plans_every_episode_afresh_and_alike_without_episode_start() -> None:
     # The paper's scenes repeat exactly: the policy must still see a new episode (and reseed its waypoints).
+    # The paper's gains, under which Test 1's direct route stalls and Newton never leaves its predicted path.
     env = gym.make("NewtonPF/PlanarReachTest1-v1")
-    policy = ControllerPolicy(env, "newton", seed=3)
+    policy = ControllerPolicy(env, "newton", seed=3, gains="paper")
     episodes = []
     for _ in range(2):
         observation, _ = env.reset(seed=0)
@@ -231,10 +232,11 @@ def test_overlay_writes_the_state_and_holds_the_outcome(tmp_path: Path) -> None:
 def test_the_expert_can_bring_its_own_gains() -> None:
     from controllers.paper import PAPER_SETUP
     from controllers.potentials.params import PotentialParams, RepulsionParams
+    from gym_newtonpf.expert import MARGIN_INFLUENCE_RADIUS, MARGIN_REPULSION_GAIN
 
     env = gym.make("NewtonPF/PlanarReachTest2-v1")
     paper = PAPER_SETUP.potential_params
-    wide = PotentialParams(paper.attraction, RepulsionParams(1e-3, paper.obstacles.rho0, 0.15))
+    wide = PotentialParams(paper.attraction, RepulsionParams(1e-2, paper.obstacles.rho0, 0.15))
 
     def clearance(policy: ControllerPolicy) -> tuple[list[np.ndarray], float]:
         observation, _ = env.reset(seed=0)
@@ -248,12 +250,24 @@ def test_the_expert_can_bring_its_own_gains() -> None:
                 break
         return actions, closest
 
-    default, same = clearance(ControllerPolicy(env, "newton")), clearance(ControllerPolicy(env, "newton", potential_params=paper))
-    assert all(np.array_equal(a, b) for a, b in zip(default[0], same[0], strict=True))
-    keeping = clearance(ControllerPolicy(env, "newton", potential_params=wide))
-    assert keeping[1] > default[1]  # a stronger, wider barrier keeps the arm farther from the circles
-    with pytest.raises(ValueError, match="potential_params must be PotentialParams or None"):
-        ControllerPolicy(env, "newton", potential_params={"gain": 1.0})  # type: ignore[arg-type]
+    named, same = (
+        clearance(ControllerPolicy(env, "newton", gains="paper")),
+        clearance(ControllerPolicy(env, "newton", gains=paper)),
+    )
+    assert all(np.array_equal(a, b) for a, b in zip(named[0], same[0], strict=True))
+    margin_policy = ControllerPolicy(env, "newton")
+    assert margin_policy.gains == "margin"
+    assert margin_policy.potential_params.obstacles == RepulsionParams(
+        MARGIN_REPULSION_GAIN, paper.obstacles.rho0, MARGIN_INFLUENCE_RADIUS
+    )
+    assert margin_policy.potential_params.attraction == paper.attraction
+    margin = clearance(margin_policy)
+    keeping = clearance(ControllerPolicy(env, "newton", gains=wide))
+    assert keeping[1] > margin[1] > named[1]  # a stronger, wider barrier keeps the arm farther from the circles
+    with pytest.raises(ValueError, match=r"gains must be one of \('margin', 'paper'\) or PotentialParams, got 'skim'"):
+        ControllerPolicy(env, "newton", gains="skim")
+    with pytest.raises(ValueError, match="gains must be one of"):
+        ControllerPolicy(env, "newton", gains={"gain": 1.0})  # type: ignore[arg-type]
     env.close()
 
 

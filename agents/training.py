@@ -1,0 +1,369 @@
+"""``newtonpf train``: train an agent with stable-baselines3, resumably, validated as it goes.
+
+A run lives in one folder ``OUT``::
+
+    OUT/config.json        the resolved run: algorithm, env, seed, hyperparameters, library versions
+    OUT/checkpoint/        the latest checkpoint: model.zip, replay_buffer.pkl (off-policy), state.json
+    OUT/metrics.json       one validation record per evaluation (env steps, success, collisions, clearance, ...)
+    OUT/best_model.zip     the checkpoint with the best validation success (fewest collisions on a tie)
+    OUT/model.zip          the final model, written when the run finishes
+    OUT/tensorboard/       SB3's logs, the validation figures among them (``tensorboard --logdir OUT``)
+
+**Validation.** Every ``eval_freq`` env steps the policy (deterministic) runs
+``eval_episodes`` episodes on the validation scenes, seeds
+:data:`~agents.seeds.VALIDATION_SEED` + i, through the same
+:func:`~agents.evaluation.run_episode` as ``newtonpf eval``; a checkpoint is
+written right after. Test scenes are never touched.
+
+**Resuming.** ``state.json`` is written last, so a checkpoint exists only once it
+is whole. Rerunning the same command on the same ``OUT`` loads the checkpoint
+(model, optimiser, replay buffer, metrics and the step count) and trains on to
+the same total, so an interruption costs at most the steps since the last
+checkpoint. A resumed run is not bit-identical to an uninterrupted one: its
+environments restart their episodes. A command whose algorithm, env, seed,
+steps, environments, safety filter or hyperparameters differ from ``config.json``
+is refused rather than mixed in.
+
+**Training scenes.** Environment ``i`` of a run with seed ``s`` is seeded
+``TRAINING_SEEDS[0] + 1000 s + 16 r + i`` on the ``r``-th (re)start, inside the
+training range of :mod:`agents.seeds`; its later scenes come from that seeded
+generator.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.evaluation import make_env, run_episode, summarise
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
+from agents.zoo_config import ZooHyperparams, config_path, load_class, read_entry, resolve
+from controllers._validation import check_positive_int
+from gym_newtonpf.safety_filter import SafetyFilter
+
+#: ``--algo`` names trained by an SB3 algorithm, with that algorithm and the shipped config file.
+SB3_RUNS = {
+    "ppo": ("ppo", "ppo"),
+    "sac": ("sac", "sac"),
+    "td3": ("td3", "td3"),
+    "sac_her": ("sac", "sac_her"),
+    "td3_her": ("td3", "td3_her"),
+}
+#: Largest run seed whose training scenes stay inside ``TRAINING_SEEDS``.
+MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
+#: Restarts a run may have before its env seeds would reach the next run seed's.
+MAX_RESTARTS = 1000 // 16 - 1
+
+
+def _algorithm_class(name: str) -> Any:
+    import stable_baselines3
+
+    return {"ppo": stable_baselines3.PPO, "sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3}[name]
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of Python and of every library a run depends on."""
+    from importlib.metadata import version
+
+    names = ("gym-newtonpf", "numpy", "numba", "scipy", "gymnasium", "pybullet", "stable-baselines3", "torch")
+    return {"python": platform.python_version(), **{name: version(name) for name in names}}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What ``newtonpf train`` was asked for.
+
+    Attributes:
+        algo: A key of :data:`SB3_RUNS`.
+        env_id: One of our registered ids.
+        seed: Run seed, 0 to :data:`MAX_SEED`; fixes the network initialisation and the training scenes.
+        out: The run's folder.
+        steps: Total env steps, all envs together; the config's ``n_timesteps`` if ``None``.
+        config: A zoo-format YAML file; the shipped ``agents/configs/<algo>.yml`` if ``None``.
+        n_envs: Parallel envs; the config's ``n_envs`` if ``None``.
+        safety_filter: Wrap every env (training and validation) in :class:`~gym_newtonpf.safety_filter.SafetyFilter`.
+        eval_freq: Env steps between validations and checkpoints; a twentieth of the run if ``None``.
+        eval_episodes: Validation episodes per evaluation.
+    """
+
+    algo: str
+    env_id: str
+    seed: int
+    out: Path
+    steps: int | None = None
+    config: Path | None = None
+    n_envs: int | None = None
+    safety_filter: bool = False
+    eval_freq: int | None = None
+    eval_episodes: int = 50
+
+    def __post_init__(self) -> None:
+        if self.algo not in SB3_RUNS:
+            raise ValueError(f"algo must be one of {', '.join(SB3_RUNS)}, got {self.algo!r}")
+        check_positive_int("seed", self.seed, minimum=0)
+        if self.seed > MAX_SEED:
+            raise ValueError(f"seed must be in [0, {MAX_SEED}] (its scenes must stay in the training seeds), got {self.seed}")
+        for name in ("steps", "n_envs", "eval_freq"):
+            if getattr(self, name) is not None:
+                check_positive_int(name, getattr(self, name))
+        check_positive_int("eval_episodes", self.eval_episodes)
+
+
+def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
+    """The run's hyperparameters and the document ``config.json`` holds."""
+    path = spec.config if spec.config is not None else config_path(SB3_RUNS[spec.algo][1])
+    entry = read_entry(path, spec.env_id)
+    hyper = resolve(entry)
+    steps = spec.steps if spec.steps is not None else hyper.n_timesteps
+    n_envs = spec.n_envs if spec.n_envs is not None else hyper.n_envs
+    eval_freq = spec.eval_freq if spec.eval_freq is not None else max(1, steps // 20)
+    document = {
+        "algo": spec.algo,
+        "algorithm": SB3_RUNS[spec.algo][0],
+        "env_id": spec.env_id,
+        "seed": spec.seed,
+        "steps": steps,
+        "n_envs": n_envs,
+        "safety_filter": spec.safety_filter,
+        "eval_freq": eval_freq,
+        "eval_episodes": spec.eval_episodes,
+        "validation_seed": VALIDATION_SEED,
+        "config_file": str(path),
+        "hyperparams": entry,
+    }
+    return hyper, document
+
+
+def _write_json(path: Path, document: Any) -> None:
+    partial = path.with_suffix(path.suffix + ".partial")
+    partial.write_text(json.dumps(document, indent=2, default=str) + "\n")
+    os.replace(partial, path)
+
+
+def make_training_env(env_id: str, env_kwargs: dict[str, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
+    """One env as the run trains and validates on it: our env, the config's wrapper, then the safety filter."""
+    env = make_env(env_id, **env_kwargs)
+    if wrapper is not None:
+        env = load_class(wrapper)(env)
+    return SafetyFilter(env) if safety_filter else env
+
+
+def _validation_callback(run: Run) -> Any:
+    """The SB3 callback that has ``run`` validate, log and checkpoint every ``eval_freq`` env steps."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ValidateAndCheckpoint(BaseCallback):  # defined here: SB3 (torch) is imported only when training
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_eval = (run.start_steps // run.eval_freq + 1) * run.eval_freq
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next_eval:
+                run.validate_and_checkpoint(self.model, self.logger)
+                self.next_eval = (self.num_timesteps // run.eval_freq + 1) * run.eval_freq
+            return True
+
+    return ValidateAndCheckpoint()
+
+
+class Run:
+    """One training run in its folder: build or resume, train, validate, checkpoint, finish.
+
+    Use :func:`train`; this class holds the state its callback shares.
+    """
+
+    def __init__(self, spec: RunSpec) -> None:
+        self.spec = spec
+        self.out = spec.out
+        self.hyper, self.document = resolve_run(spec)
+        self.steps: int = self.document["steps"]
+        self.eval_freq: int = self.document["eval_freq"]
+        self.checkpoint = self.out / "checkpoint"
+        self.metrics: list[dict[str, Any]] = []
+        self.best: tuple[float, float] | None = None
+        self.start_steps = 0
+        self.restarts = 0
+        self.wall_s = 0.0
+        self._clock = time.perf_counter()
+        self._eval_env: gym.Env[Any, Any] | None = None
+
+    # --- the folder -------------------------------------------------------------------------
+    def _check_config(self) -> None:
+        saved = json.loads((self.out / "config.json").read_text())
+        keys = ("algo", "env_id", "seed", "steps", "n_envs", "safety_filter", "eval_freq", "eval_episodes", "hyperparams")
+        different = [key for key in keys if json.loads(json.dumps(self.document[key], default=str)) != saved.get(key)]
+        if different:
+            raise ValueError(
+                f"{self.out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
+            )
+
+    def _load_state(self) -> dict[str, Any] | None:
+        state_path = self.checkpoint / "state.json"
+        if not state_path.is_file():
+            return None
+        state: dict[str, Any] = json.loads(state_path.read_text())
+        return state
+
+    def elapsed(self) -> float:
+        return self.wall_s + time.perf_counter() - self._clock
+
+    # --- validation -------------------------------------------------------------------------
+    def validate(self, model: Any) -> dict[str, Any]:
+        """Success, collisions and clearance of ``model`` on the validation scenes."""
+        if self._eval_env is None:
+            self._eval_env = make_training_env(
+                self.spec.env_id, self.hyper.env_kwargs, self.hyper.env_wrapper, self.spec.safety_filter
+            )
+        records = [run_episode(self._eval_env, model, VALIDATION_SEED + i) for i in range(self.spec.eval_episodes)]
+        summary = summarise(self.spec.env_id, self.spec.algo, VALIDATION_SEED, records)
+        return {
+            "timesteps": int(model.num_timesteps),
+            "wall_s": round(self.elapsed(), 1),
+            "episodes": len(records),
+            "success_rate": summary["success_rate"],
+            "success_ci95": summary["success_ci95"],
+            "collision_rate": summary["collision_rate"],
+            "min_clearance_p10": summary["min_clearance"]["p10"],
+            "min_clearance_median": float(np.median([r.min_clearance for r in records])),
+            "mean_return": summary["mean_return"],
+            "mean_steps": summary["mean_steps"],
+        }
+
+    def validate_and_checkpoint(self, model: Any, logger: Any) -> None:
+        record = self.validate(model)
+        self.metrics.append(record)
+        for key in ("success_rate", "collision_rate", "min_clearance_p10", "mean_return", "mean_steps"):
+            if record[key] is not None:
+                logger.record(f"validation/{key}", record[key])
+        logger.dump(record["timesteps"])
+        score = (record["success_rate"], -record["collision_rate"])
+        if self.best is None or score > self.best:
+            self.best = score
+            model.save(self.out / "best_model.zip")
+        self.save_checkpoint(model)
+
+    def save_checkpoint(self, model: Any) -> None:
+        self.checkpoint.mkdir(parents=True, exist_ok=True)
+        model.save(self.checkpoint / "model.zip")
+        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+            model.save_replay_buffer(self.checkpoint / "replay_buffer.pkl")
+        _write_json(self.out / "metrics.json", self.metrics)
+        # Last, so that a state.json always describes a whole checkpoint.
+        state = {
+            "timesteps": int(model.num_timesteps),
+            "metrics": len(self.metrics),
+            "best": self.best,
+            "restarts": self.restarts,
+            "wall_s": self.elapsed(),
+        }
+        _write_json(self.checkpoint / "state.json", state)
+
+    # --- training ---------------------------------------------------------------------------
+    def _make_vec_env(self) -> Any:
+        from stable_baselines3.common.env_util import make_vec_env
+
+        n_envs = self.document["n_envs"]
+        seed = TRAINING_SEEDS[0] + 1000 * self.spec.seed + 16 * self.restarts
+        if self.restarts > MAX_RESTARTS:
+            raise ValueError(f"{self.out} was restarted {self.restarts} times; start a new run")
+        hyper = self.hyper
+
+        def make() -> gym.Env[Any, Any]:
+            return make_training_env(self.spec.env_id, hyper.env_kwargs, hyper.env_wrapper, self.spec.safety_filter)
+
+        return make_vec_env(make, n_envs=n_envs, seed=seed)
+
+    def _new_model(self, env: Any) -> Any:
+        kwargs = dict(self.hyper.model_kwargs)
+        noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
+        if noise_type is not None:
+            from stable_baselines3.common.noise import NormalActionNoise
+
+            if noise_type != "normal":
+                raise ValueError(f"noise_type must be 'normal', got {noise_type!r}")
+            n_actions = env.action_space.shape[0]
+            kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), float(noise_std) * np.ones(n_actions))
+        policy = kwargs.pop("policy")
+        algorithm = _algorithm_class(self.document["algorithm"])
+        return algorithm(
+            policy, env, seed=self.spec.seed, device="cpu", tensorboard_log=str(self.out / "tensorboard"), verbose=0, **kwargs
+        )
+
+    def _resume(self, env: Any) -> Any:
+        algorithm = _algorithm_class(self.document["algorithm"])
+        model = algorithm.load(
+            self.checkpoint / "model.zip", env=env, device="cpu", tensorboard_log=str(self.out / "tensorboard")
+        )
+        buffer = self.checkpoint / "replay_buffer.pkl"
+        if buffer.is_file():
+            model.load_replay_buffer(buffer)
+        return model
+
+    def train(self, progress: bool = True) -> dict[str, Any]:
+        self.out.mkdir(parents=True, exist_ok=True)
+        config_file = self.out / "config.json"
+        if config_file.is_file():
+            self._check_config()
+        state = self._load_state()
+        if state is not None:
+            all_metrics = json.loads((self.out / "metrics.json").read_text())
+            self.metrics = all_metrics[: state["metrics"]]
+            self.best = tuple(state["best"]) if state["best"] is not None else None  # type: ignore[assignment]
+            self.start_steps, self.wall_s = int(state["timesteps"]), float(state["wall_s"])
+            self.restarts = int(state["restarts"]) + 1
+        else:
+            _write_json(config_file, {**self.document, "versions": library_versions(), "command": sys.argv})
+        if (self.out / "model.zip").is_file() and state is not None and self.start_steps >= self.steps:
+            return self._result()
+        env = self._make_vec_env()
+        try:
+            model = self._new_model(env) if state is None else self._resume(env)
+            remaining = self.steps - int(model.num_timesteps)
+            if remaining > 0:
+                model.learn(
+                    remaining,
+                    callback=_validation_callback(self),
+                    reset_num_timesteps=state is None,
+                    progress_bar=progress,
+                    tb_log_name="run",
+                )
+            if not self.metrics or self.metrics[-1]["timesteps"] < model.num_timesteps:
+                self.validate_and_checkpoint(model, model.logger)
+            model.save(self.out / "model.zip")
+        finally:
+            env.close()
+            if self._eval_env is not None:
+                self._eval_env.close()
+        return self._result()
+
+    def _result(self) -> dict[str, Any]:
+        result = {
+            "out": str(self.out),
+            "model": str(self.out / "model.zip"),
+            "best_model": str(self.out / "best_model.zip"),
+            "final": self.metrics[-1] if self.metrics else None,
+            "best": max(self.metrics, key=lambda r: (r["success_rate"], -r["collision_rate"])) if self.metrics else None,
+        }
+        return result
+
+
+def train(spec: RunSpec, progress: bool = True, on_start: Callable[[Run], None] | None = None) -> dict[str, Any]:
+    """Train (or resume) the run ``spec`` to its last step; the final and best validation records.
+
+    Raises:
+        ValueError: For a bad spec or config, or an ``OUT`` that holds a different run.
+    """
+    run = Run(spec)
+    if on_start is not None:
+        on_start(run)
+    return run.train(progress)

@@ -1,0 +1,149 @@
+"""Hyperparameters as data, in rl-baselines3-zoo's YAML format.
+
+One file per algorithm in ``agents/configs/`` (``ppo.yml``, ``sac.yml``, ...), each a
+mapping from env id to that algorithm's settings, exactly as the zoo reads them,
+so that its trainer runs on the same files::
+
+    python -m rl_zoo3.train --algo ppo --env NewtonPF/PlanarReach-v1 \\
+        --gym-packages gym_newtonpf -conf agents/configs/ppo.yml
+
+The zoo's conventions kept here: ``n_timesteps``, ``n_envs``, ``policy``
+(``MultiInputPolicy``, since the observation is a ``Dict``), schedules written
+``lin_<initial value>``, ``train_freq`` as a list, ``policy_kwargs``,
+``replay_buffer_class`` and ``replay_buffer_kwargs`` as Python expressions in a
+string, ``env_kwargs``, and ``env_wrapper`` as a dotted class name. Anything
+else is passed to the algorithm's constructor. ``normalize`` (VecNormalize) is
+the one zoo key :func:`resolve` refuses: a normalised agent would need its
+statistics beside it wherever it is scored.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+#: Where the shipped hyperparameter files live.
+CONFIG_DIR = Path(__file__).parent / "configs"
+
+#: Keys the zoo handles itself, not passed to the algorithm.
+_RUN_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "env_wrapper")
+
+
+@dataclass(frozen=True)
+class ZooHyperparams:
+    """One env's settings from a zoo file, resolved to Python objects.
+
+    Attributes:
+        n_timesteps: Total env steps (all envs together) the file asks for.
+        n_envs: Parallel environments.
+        env_kwargs: Keyword arguments for ``gym.make``.
+        env_wrapper: Dotted name of a ``gym.Wrapper`` applied to each env, or ``None``.
+        model_kwargs: Everything else, ready for the algorithm's constructor
+            (``policy`` included; strings already evaluated).
+        raw: The entry as the file has it, for the run's saved config.
+    """
+
+    n_timesteps: int
+    n_envs: int
+    env_kwargs: dict[str, Any]
+    env_wrapper: str | None
+    model_kwargs: dict[str, Any]
+    raw: dict[str, Any] = field(repr=False)
+
+
+def config_path(name: str) -> Path:
+    """The shipped file ``agents/configs/<name>.yml``."""
+    return CONFIG_DIR / f"{name}.yml"
+
+
+def read_entry(path: Path, env_id: str) -> dict[str, Any]:
+    """The raw entry for ``env_id`` in the zoo file at ``path`` (or its ``default`` entry).
+
+    Raises:
+        ValueError: If the file is missing, not a mapping, or has no entry for ``env_id``.
+    """
+    if not path.is_file():
+        raise ValueError(f"config {str(path)!r} is not a file")
+    with path.open() as stream:
+        document = yaml.safe_load(stream)
+    if not isinstance(document, dict):
+        raise ValueError(f"config {str(path)!r} must map env ids to hyperparameters, got {type(document).__name__}")
+    entry = document.get(env_id, document.get("default"))
+    if entry is None:
+        raise ValueError(
+            f"config {str(path)!r} has no entry for {env_id!r} (nor 'default'); it has {', '.join(map(str, document))}"
+        )
+    if not isinstance(entry, dict):
+        raise ValueError(f"config {str(path)!r}: the entry for {env_id!r} must be a mapping, got {entry!r}")
+    return dict(entry)
+
+
+def _evaluate(key: str, expression: str) -> Any:
+    # The zoo evaluates these strings with Python's eval; the names they may use are given here, nothing else.
+    import torch.nn as nn
+    from stable_baselines3 import HerReplayBuffer
+
+    names = {"dict": dict, "list": list, "tuple": tuple, "nn": nn, "HerReplayBuffer": HerReplayBuffer}
+    try:
+        return eval(expression, {"__builtins__": {}}, names)
+    except Exception as error:
+        raise ValueError(f"cannot evaluate {key}: {expression!r} ({error})") from error
+
+
+def _schedule(key: str, value: Any) -> Any:
+    if isinstance(value, str):
+        kind, _, initial = value.partition("_")
+        if kind != "lin":
+            raise ValueError(f"{key}: schedules are written lin_<value>, got {value!r}")
+        start = float(initial)
+        # SB3 passes the remaining progress, 1 at the start and 0 at the end.
+        return lambda progress_remaining: progress_remaining * start
+    return value
+
+
+def load_class(dotted: str) -> Any:
+    """The object named ``package.module.Name``."""
+    module, _, name = dotted.rpartition(".")
+    if not module:
+        raise ValueError(f"expected a dotted name package.module.Class, got {dotted!r}")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f"cannot import {dotted!r} ({error})") from error
+
+
+def resolve(entry: dict[str, Any]) -> ZooHyperparams:
+    """The zoo entry ``entry`` as Python objects (:class:`ZooHyperparams`).
+
+    Raises:
+        ValueError: For ``normalize``, a missing ``policy`` or a value the zoo would not accept.
+    """
+    if entry.get("normalize"):
+        raise ValueError("normalize (VecNormalize) is not supported: the agent would need its statistics wherever it is scored")
+    model_kwargs = {key: value for key, value in entry.items() if key not in (*_RUN_KEYS, "normalize")}
+    if "policy" not in model_kwargs:
+        raise ValueError("every entry needs a policy (MultiInputPolicy: the observation is a Dict)")
+    for key in ("policy_kwargs", "replay_buffer_class", "replay_buffer_kwargs"):
+        if isinstance(model_kwargs.get(key), str):
+            model_kwargs[key] = _evaluate(key, model_kwargs[key])
+    for key in ("learning_rate", "clip_range"):
+        if key in model_kwargs:
+            model_kwargs[key] = _schedule(key, model_kwargs[key])
+    if isinstance(model_kwargs.get("train_freq"), list):
+        model_kwargs["train_freq"] = tuple(model_kwargs["train_freq"])
+    if "n_timesteps" not in entry:
+        raise ValueError("every entry needs n_timesteps")
+    n_envs = int(entry.get("n_envs", 1))
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    env_kwargs = entry.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
+    wrapper = entry.get("env_wrapper")
+    if wrapper is not None and not isinstance(wrapper, str):
+        raise ValueError(f"env_wrapper must be one dotted class name, got {wrapper!r}")
+    return ZooHyperparams(int(float(entry["n_timesteps"])), n_envs, dict(env_kwargs), wrapper, model_kwargs, dict(entry))

@@ -1,0 +1,163 @@
+"""``newtonpf train``: the zoo-format configs, smoke runs of every SB3 algorithm, and resuming after a kill."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from agents.cli import main
+from agents.loading import load_agent
+from agents.seeds import VALIDATION_SEED
+from agents.training import SB3_RUNS, RunSpec, resolve_run, train
+from agents.zoo_config import CONFIG_DIR, read_entry, resolve
+from gym_newtonpf import ENV_IDS
+
+RANDOM_IDS = [env_id for env_id in ENV_IDS if "Test" not in env_id]
+
+TINY = {
+    "ppo": {"policy": "MultiInputPolicy", "n_timesteps": 256, "n_steps": 64, "batch_size": 64, "n_epochs": 1},
+    "sac": {"policy": "MultiInputPolicy", "n_timesteps": 256, "learning_starts": 64, "buffer_size": 1000, "batch_size": 32},
+    "td3": {
+        "policy": "MultiInputPolicy",
+        "n_timesteps": 256,
+        "learning_starts": 64,
+        "buffer_size": 1000,
+        "batch_size": 32,
+        "noise_type": "normal",
+        "noise_std": 0.1,
+    },
+}
+HER = {
+    "replay_buffer_class": "HerReplayBuffer",
+    "replay_buffer_kwargs": "dict(n_sampled_goal=2, goal_selection_strategy='future', copy_info_dict=True)",
+}
+
+
+def tiny_config(tmp_path: Path, algo: str, env_id: str) -> Path:
+    algorithm = SB3_RUNS[algo][0]
+    entry = {**TINY[algorithm], "policy_kwargs": "dict(net_arch=[32, 32])", **(HER if algo.endswith("_her") else {})}
+    path = tmp_path / f"{algo}.yml"
+    path.write_text(yaml.safe_dump({env_id: entry}))
+    return path
+
+
+@pytest.mark.parametrize("name", sorted(path.stem for path in CONFIG_DIR.glob("*.yml")))
+def test_every_shipped_config_resolves_for_every_random_id(name: str) -> None:
+    for env_id in RANDOM_IDS:
+        hyper = resolve(read_entry(CONFIG_DIR / f"{name}.yml", env_id))
+        assert hyper.model_kwargs["policy"] == "MultiInputPolicy"  # the observation is a Dict
+        assert hyper.n_timesteps > 0 and hyper.n_envs >= 1
+    assert set(SB3_RUNS[algo][1] for algo in SB3_RUNS) <= {path.stem for path in CONFIG_DIR.glob("*.yml")}
+
+
+def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path) -> None:
+    path = tmp_path / "c.yml"
+    path.write_text(yaml.safe_dump({"NewtonPF/PlanarReach-v1": {"policy": "MultiInputPolicy", "n_timesteps": 10}}))
+    with pytest.raises(ValueError, match="has no entry for 'NewtonPF/PlanarReachHard-v1'"):
+        read_entry(path, "NewtonPF/PlanarReachHard-v1")
+    with pytest.raises(ValueError, match="is not a file"):
+        read_entry(tmp_path / "missing.yml", "NewtonPF/PlanarReach-v1")
+    with pytest.raises(ValueError, match="normalize"):
+        resolve({"policy": "MultiInputPolicy", "n_timesteps": 10, "normalize": True})
+    with pytest.raises(ValueError, match="cannot evaluate policy_kwargs"):
+        resolve({"policy": "MultiInputPolicy", "n_timesteps": 10, "policy_kwargs": "__import__('os')"})
+    with pytest.raises(ValueError, match="schedules are written lin_"):
+        resolve({"policy": "MultiInputPolicy", "n_timesteps": 10, "learning_rate": "exp_0.1"})
+    with pytest.raises(ValueError, match="algo must be one of"):
+        RunSpec("a2c", "NewtonPF/PlanarReach-v1", 0, tmp_path)
+    with pytest.raises(ValueError, match=r"seed must be in \[0, 398\]"):
+        RunSpec("ppo", "NewtonPF/PlanarReach-v1", 399, tmp_path)
+    schedule = resolve({"policy": "MultiInputPolicy", "n_timesteps": 10, "learning_rate": "lin_0.001"}).model_kwargs
+    assert schedule["learning_rate"](1.0) == pytest.approx(1e-3) and schedule["learning_rate"](0.5) == pytest.approx(5e-4)
+
+
+@pytest.mark.parametrize("algo", list(SB3_RUNS))
+def test_smoke_every_sb3_algorithm_trains_saves_loads_and_predicts(tmp_path: Path, algo: str) -> None:
+    env_id = "NewtonPF/PlanarReachSparse-v1" if algo.endswith("_her") else "NewtonPF/PlanarReachEasy-v1"
+    out = tmp_path / "run"
+    spec = RunSpec(algo, env_id, 0, out, config=tiny_config(tmp_path, algo, env_id), eval_freq=128, eval_episodes=2)
+    result = train(spec, progress=False)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert [record["timesteps"] for record in metrics] == [128, 256]
+    assert all(0.0 <= record["success_rate"] <= 1.0 and record["episodes"] == 2 for record in metrics)
+    assert result["final"] == metrics[-1]
+    config = json.loads((out / "config.json").read_text())
+    assert config["algo"] == algo and config["validation_seed"] == VALIDATION_SEED
+    assert {"stable-baselines3", "torch", "gymnasium", "pybullet", "numpy"} <= set(config["versions"])
+    assert any((out / "tensorboard").rglob("events.out.tfevents.*"))
+    from agents.evaluation import make_env
+
+    env = make_env(env_id)
+    name, model = load_agent(str(out / "model.zip"), env)
+    assert name == SB3_RUNS[algo][0] and model.num_timesteps == 256
+    observation, _ = env.reset(seed=VALIDATION_SEED)
+    action, _ = model.predict(observation, deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
+    env.close()
+
+
+def test_a_finished_run_is_not_trained_again_and_a_different_one_is_refused(tmp_path: Path) -> None:
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    config = tiny_config(tmp_path, "ppo", env_id)
+    out = tmp_path / "run"
+    spec = RunSpec("ppo", env_id, 0, out, config=config, steps=128, eval_freq=128, eval_episodes=1)
+    first = train(spec, progress=False)
+    stamp = (out / "model.zip").stat().st_mtime_ns
+    assert train(spec, progress=False) == first
+    assert (out / "model.zip").stat().st_mtime_ns == stamp
+    with pytest.raises(ValueError, match="holds a run with other seed"):
+        train(RunSpec("ppo", env_id, 1, out, config=config, steps=128, eval_freq=128, eval_episodes=1), progress=False)
+
+
+def test_the_cli_refuses_an_unknown_env_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--algo", "ppo", "--env", "NewtonPF/PlanarReach-v0", "--out", str(tmp_path / "x")])
+    assert exit_info.value.code == 2
+    error = capsys.readouterr().err.strip()
+    assert "NewtonPF/PlanarReach-v0" in error and len(error.splitlines()) == 1
+
+
+def test_resolve_run_fills_the_run_from_the_config(tmp_path: Path) -> None:
+    hyper, document = resolve_run(RunSpec("sac_her", "NewtonPF/PlanarReachSparse-v1", 3, tmp_path))
+    assert document["steps"] == hyper.n_timesteps and document["eval_freq"] == hyper.n_timesteps // 20
+    assert hyper.model_kwargs["replay_buffer_kwargs"]["copy_info_dict"] is True
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_and_loses_nothing_it_had_finished(tmp_path: Path) -> None:
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    config = tiny_config(tmp_path, "sac", env_id)
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "agents.cli", "train", "--algo", "sac", "--env", env_id, "--config", str(config)]
+    command += ["--steps", "1200", "--eval-freq", "200", "--eval-episodes", "1", "--out", str(out), "--quiet"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state = out / "checkpoint" / "state.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if state.is_file() and json.loads(state.read_text())["timesteps"] >= 400:
+            break
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    saved = json.loads(state.read_text())
+    finished = json.loads((out / "metrics.json").read_text())[: saved["metrics"]]
+    assert saved["timesteps"] < 1200 and not (out / "model.zip").exists()
+    assert (out / "checkpoint" / "replay_buffer.pkl").is_file()
+
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics[: len(finished)] == finished  # what had finished is kept as it was
+    steps = [record["timesteps"] for record in metrics]
+    assert steps == sorted(set(steps)) and steps[-1] == 1200
+    assert json.loads(state.read_text())["restarts"] == 1
+    _, model = load_agent(str(out / "model.zip"))
+    assert model.num_timesteps == 1200
