@@ -106,6 +106,18 @@ def _expert_sweep(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     import json
 
+    from agents.imitation import IMITATION_RUNS
+
+    if args.env not in ENV_IDS:
+        raise ValueError(f"--env takes our ids ({', '.join(ENV_IDS)}), got {args.env!r}")
+    if args.algo in IMITATION_RUNS:
+        from agents.imitation import ImitationSpec, train_imitation
+
+        if args.n_envs is not None or args.safety_filter or args.eval_freq is not None:
+            raise ValueError(f"--n-envs, --safety-filter and --eval-freq are for RL; {args.algo} validates after every round")
+        imitation = ImitationSpec(args.algo, args.env, args.seed, args.out, args.steps, args.config, args.eval_episodes)
+        print(json.dumps(train_imitation(imitation, progress=not args.quiet), indent=2))
+        return 0
     from agents.training import RunSpec, train
 
     spec = RunSpec(
@@ -120,8 +132,6 @@ def _train(args: argparse.Namespace) -> int:
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
     )
-    if args.env not in ENV_IDS:
-        raise ValueError(f"--env takes our ids ({', '.join(ENV_IDS)}), got {args.env!r}")
     result = train(spec, progress=not args.quiet)
     print(json.dumps(result, indent=2))
     return 0
@@ -211,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(handler=_expert_sweep)
 
+    from agents.imitation import IMITATION_RUNS
     from agents.training import SB3_RUNS
 
     training = commands.add_parser(
@@ -220,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
         "and checkpointing on the validation scenes; writes OUT/model.zip, OUT/best_model.zip, OUT/metrics.json, "
         "OUT/config.json and TensorBoard logs. Rerun the same command to resume after an interruption.",
     )
-    training.add_argument("--algo", required=True, choices=list(SB3_RUNS), help="what to train")
+    training.add_argument("--algo", required=True, choices=[*SB3_RUNS, *IMITATION_RUNS], help="what to train")
     training.add_argument("--env", default="NewtonPF/PlanarReach-v1", help="one of our ids (default: NewtonPF/PlanarReach-v1)")
     training.add_argument("--seed", type=int, default=0, help="run seed: network and training scenes (default: 0)")
     training.add_argument("--steps", type=int, help="total env steps (default: the config's n_timesteps)")

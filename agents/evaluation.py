@@ -165,6 +165,8 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
         if steps == 0:
             route = _route_name(policy)
         observation, reward, terminated, truncated, info = env.step(action)
+        # A wrapper that computes part of the decision (gym_newtonpf.residual) reports its share.
+        times[-1] += float(info.get("policy_time_us", 0.0))
         steps += 1
         total += float(reward)
         joint_steps.append(np.asarray(observation["observation"][n : 2 * n], dtype=np.float64))
@@ -274,8 +276,16 @@ def evaluate(
     if (controller == "agent") != (agent is not None):
         raise ValueError(f"agent (a model to load) goes with controller='agent' and only then, got {controller!r} and {agent!r}")
     kwargs = dict(env_kwargs or {})
-    env = _filtered(make_env(env_id, **kwargs), safety_filter)
     extra: dict[str, Any] = {"safety_filter": bool(safety_filter)}
+    wrapper: str | None = None
+    if agent is not None:
+        from agents.loading import read_agent_card
+
+        # An agent that trained through a wrapper (a residual on the expert) is scored through it too.
+        wrapper = read_agent_card(agent).get("env_wrapper")
+        if wrapper is not None:
+            extra["env_wrapper"] = wrapper
+    env = _wrapped(make_env(env_id, **kwargs), wrapper, safety_filter)
     if agent is not None:
         from agents.loading import load_agent
 
@@ -308,7 +318,7 @@ def evaluate(
     if interrupted:
         return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra, "interrupted": True}
     if gif_dir is not None and agent is None:
-        render_env = _filtered(make_env(env_id, render_mode="rgb_array", **kwargs), safety_filter)
+        render_env = _wrapped(make_env(env_id, render_mode="rgb_array", **kwargs), None, safety_filter)
         try:
             name = env_id.replace("/", "_")
             record_episode(
@@ -325,7 +335,12 @@ def evaluate(
     return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra}
 
 
-def _filtered(env: gym.Env[Any, Any], safety_filter: bool) -> gym.Env[Any, Any]:
+def _wrapped(env: gym.Env[Any, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
+    """``env`` inside ``wrapper`` (a dotted class name) and then the safety filter, as training wraps it."""
+    if wrapper is not None:
+        from agents.zoo_config import load_class
+
+        env = load_class(wrapper)(env)
     return SafetyFilter(env) if safety_filter else env
 
 

@@ -4,7 +4,14 @@ SB3 needs the algorithm's class to load a model, and its zip does not name the
 algorithm outright. :func:`infer_algorithm` reads it from the saved ``data``:
 the policy's module names SAC and TD3 (``stable_baselines3.sac.policies``, ...),
 and PPO is the on-policy algorithm with a ``clip_range``. ``ALGO:PATH`` (for
-example ``sac:runs/agent.zip``) names it explicitly.
+example ``sac:runs/agent.zip``) names it explicitly, and ``pretrained:NAME`` loads
+one of the agents shipped in ``agents/pretrained/NAME/``.
+
+**Agent card.** An agent that acts through a wrapper (a residual on the expert)
+is not a plain policy of the env: ``newtonpf train`` writes ``agent.json``
+beside its zips, naming the algorithm, the env and the wrapper
+(:func:`write_agent_card`), and the evaluator wraps the env the same way
+(:func:`read_agent_card`).
 """
 
 from __future__ import annotations
@@ -16,6 +23,45 @@ from typing import Any
 
 #: The algorithms an agent may come from, by name; their classes are imported on use (torch is an extra).
 ALGORITHMS = ("ppo", "sac", "td3")
+#: The shipped agents, one folder each: model.zip, agent.json, MODEL_CARD.md.
+PRETRAINED_DIR = Path(__file__).parent / "pretrained"
+AGENT_CARD = "agent.json"
+
+
+def write_agent_card(folder: Path, algorithm: str, env_id: str, env_wrapper: str | None) -> Path:
+    """Write ``folder/agent.json``: what an evaluator needs beyond the zip."""
+    path = folder / AGENT_CARD
+    path.write_text(json.dumps({"algorithm": algorithm, "env_id": env_id, "env_wrapper": env_wrapper}, indent=2) + "\n")
+    return path
+
+
+def pretrained_names() -> list[str]:
+    """The names ``pretrained:NAME`` accepts."""
+    return sorted(p.name for p in PRETRAINED_DIR.iterdir() if (p / "model.zip").is_file()) if PRETRAINED_DIR.is_dir() else []
+
+
+def resolve_agent(spec: str) -> tuple[str | None, Path]:
+    """The algorithm named in ``spec`` (or ``None``) and the zip it points at.
+
+    Raises:
+        ValueError: For an unknown ``pretrained:NAME`` or a missing file.
+    """
+    name, separator, rest = spec.partition(":")
+    if separator and name == "pretrained":
+        if rest not in pretrained_names():
+            raise ValueError(f"no pretrained agent {rest!r}; shipped: {', '.join(pretrained_names()) or 'none'}")
+        return None, PRETRAINED_DIR / rest / "model.zip"
+    algorithm, path = (name.lower(), Path(rest)) if separator and name.lower() in ALGORITHMS else (None, Path(spec))
+    if not path.is_file():
+        raise ValueError(f"--agent {str(path)!r} is not a file")
+    return algorithm, path
+
+
+def read_agent_card(spec: str) -> dict[str, Any]:
+    """The agent card beside the zip ``spec`` names (``{}`` if there is none)."""
+    _, path = resolve_agent(spec)
+    card = path.parent / AGENT_CARD
+    return dict(json.loads(card.read_text())) if card.is_file() else {}
 
 
 def _algorithm_class(name: str) -> Any:
@@ -51,16 +97,13 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
     """The SB3 model named by ``spec`` (``PATH`` or ``ALGO:PATH``) and its algorithm's name.
 
     Args:
-        spec: A model zip, optionally prefixed by its algorithm.
+        spec: A model zip, optionally prefixed by its algorithm, or ``pretrained:NAME``.
         env: Passed to SB3's ``load`` (it checks the spaces); ``None`` to skip.
 
     Raises:
         ValueError: If the file is missing, not an SB3 zip, or of another algorithm.
     """
-    name, separator, rest = spec.partition(":")
-    algorithm, path = (name.lower(), Path(rest)) if separator and name.lower() in ALGORITHMS else (None, Path(spec))
-    if not path.is_file():
-        raise ValueError(f"--agent {str(path)!r} is not a file")
-    algorithm = algorithm or infer_algorithm(path)
+    algorithm, path = resolve_agent(spec)
+    algorithm = algorithm or read_agent_card(spec).get("algorithm") or infer_algorithm(path)
     model = _algorithm_class(algorithm).load(path, env=env, device="cpu")
     return algorithm, model

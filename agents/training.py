@@ -46,6 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.evaluation import make_env, run_episode, summarise
+from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
 from agents.zoo_config import ZooHyperparams, config_path, load_class, read_entry, resolve
 from controllers._validation import check_positive_int
@@ -58,6 +59,8 @@ SB3_RUNS = {
     "td3": ("td3", "td3"),
     "sac_her": ("sac", "sac_her"),
     "td3_her": ("td3", "td3_her"),
+    "residual_ppo": ("ppo", "residual_ppo"),
+    "residual_sac": ("sac", "residual_sac"),
 }
 #: Largest run seed whose training scenes stay inside ``TRAINING_SEEDS``.
 MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
@@ -158,6 +161,28 @@ def make_training_env(env_id: str, env_kwargs: dict[str, Any], wrapper: str | No
     return SafetyFilter(env) if safety_filter else env
 
 
+def validation_record(env: gym.Env[Any, Any], policy: Any, episodes: int) -> dict[str, Any]:
+    """``policy`` (SB3's ``predict``, deterministic) on validation scenes ``VALIDATION_SEED + i``, ``i < episodes``.
+
+    Returns:
+        ``episodes``, ``success_rate`` with its ``success_ci95``, ``collision_rate``, the
+        10th percentile and median of the episode-minimum clearance [m], ``mean_return``
+        and ``mean_steps``.
+    """
+    records = [run_episode(env, policy, VALIDATION_SEED + i) for i in range(episodes)]
+    summary = summarise("", "", VALIDATION_SEED, records)
+    return {
+        "episodes": len(records),
+        "success_rate": summary["success_rate"],
+        "success_ci95": summary["success_ci95"],
+        "collision_rate": summary["collision_rate"],
+        "min_clearance_p10": summary["min_clearance"]["p10"],
+        "min_clearance_median": float(np.median([r.min_clearance for r in records])),
+        "mean_return": summary["mean_return"],
+        "mean_steps": summary["mean_steps"],
+    }
+
+
 def _validation_callback(run: Run) -> Any:
     """The SB3 callback that has ``run`` validate, log and checkpoint every ``eval_freq`` env steps."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -221,23 +246,10 @@ class Run:
     def validate(self, model: Any) -> dict[str, Any]:
         """Success, collisions and clearance of ``model`` on the validation scenes."""
         if self._eval_env is None:
-            self._eval_env = make_training_env(
-                self.spec.env_id, self.hyper.env_kwargs, self.hyper.env_wrapper, self.spec.safety_filter
-            )
-        records = [run_episode(self._eval_env, model, VALIDATION_SEED + i) for i in range(self.spec.eval_episodes)]
-        summary = summarise(self.spec.env_id, self.spec.algo, VALIDATION_SEED, records)
-        return {
-            "timesteps": int(model.num_timesteps),
-            "wall_s": round(self.elapsed(), 1),
-            "episodes": len(records),
-            "success_rate": summary["success_rate"],
-            "success_ci95": summary["success_ci95"],
-            "collision_rate": summary["collision_rate"],
-            "min_clearance_p10": summary["min_clearance"]["p10"],
-            "min_clearance_median": float(np.median([r.min_clearance for r in records])),
-            "mean_return": summary["mean_return"],
-            "mean_steps": summary["mean_steps"],
-        }
+            hyper = self.hyper
+            self._eval_env = make_training_env(self.spec.env_id, hyper.env_kwargs, hyper.env_wrapper, self.spec.safety_filter)
+        record = validation_record(self._eval_env, model, self.spec.eval_episodes)
+        return {"timesteps": int(model.num_timesteps), "wall_s": round(self.elapsed(), 1), **record}
 
     def validate_and_checkpoint(self, model: Any, logger: Any) -> None:
         record = self.validate(model)
@@ -325,6 +337,7 @@ class Run:
             _write_json(config_file, {**self.document, "versions": library_versions(), "command": sys.argv})
         if (self.out / "model.zip").is_file() and state is not None and self.start_steps >= self.steps:
             return self._result()
+        write_agent_card(self.out, self.document["algorithm"], self.spec.env_id, self.hyper.env_wrapper)
         env = self._make_vec_env()
         try:
             model = self._new_model(env) if state is None else self._resume(env)

@@ -56,6 +56,7 @@ exactly.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,6 +64,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers._validation import check_positive_int
+from controllers.batch import bounded_newton_steps
 from controllers.bounded import BoundedController
 from controllers.controller import Controller, InCollisionError
 from controllers.field import PotentialField
@@ -155,6 +157,10 @@ class ControllerPolicy:
             default), ``"paper"`` (the env's own) or a ``PotentialParams``
             (:func:`expert_potential_params`). Its :math:`\rho_0` is where the
             expert and its damper believe the forbidden zones begin.
+        replan: Plan again when the arm leaves the predicted path (the default).
+            ``False`` keeps each episode's first plan whatever the arm does: the
+            expert then labels the states another policy drives it to with the
+            route it chose at the start (:mod:`agents.imitation`).
 
     """
 
@@ -168,6 +174,7 @@ class ControllerPolicy:
         seed: int = 0,
         horizon: int | None = None,
         gains: str | PotentialParams = DEFAULT_GAINS,
+        replan: bool = True,
     ) -> None:
         if method not in EXPERT_STEP_SIZES:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -185,6 +192,7 @@ class ControllerPolicy:
         self.gains = gains if isinstance(gains, PotentialParams) else str(gains)
         #: The expert's potential parameters (:func:`expert_potential_params`).
         self.potential_params = expert_potential_params(gains, base.potential_params)
+        self.replan = bool(replan)
         self._episodes: list[_Episode | None] = []
 
     @property
@@ -263,7 +271,7 @@ class ControllerPolicy:
                     field = dataclasses.replace(field, params=self.potential_params)
                 controller, route = self._plan(field, q, self.horizon)
                 episode = self._episodes[index] = _Episode(count, controller, route)
-            elif episode.off_course(q):
+            elif self.replan and episode.off_course(q):
                 # The robot left the predicted path (chaotic methods amplify float32 rounding): plan the rest again.
                 field = episode.controller.field
                 episode.controller, episode.route = self._plan(field, q, max(1, self.horizon - episode.tick))
@@ -304,3 +312,44 @@ def _registered_horizon(env: Any, vectorised: bool) -> int:
     spec = env.get_attr("spec")[0] if vectorised else getattr(env, "spec", None)
     steps = getattr(spec, "max_episode_steps", None)
     return int(steps) if steps else DEFAULT_HORIZON
+
+
+def reactive_labels(
+    fields: Sequence[PotentialField],
+    q: NDArray[np.float64],
+    max_joint_step: float,
+    gains: str | PotentialParams = DEFAULT_GAINS,
+    threads: int = 2,
+) -> NDArray[np.float32]:
+    """The reactive Newton expert's actions at a batch of states, in one call.
+
+    Equal, entry for entry, to ``ControllerPolicy(env, "newton", lookahead=0,
+    gains=gains).predict`` in the env of each state
+    (:func:`controllers.batch.bounded_newton_steps` computes them), many times faster.
+
+    Args:
+        fields: ``B`` scenes (``env.field`` of each state's episode); repeated objects are grouped.
+        q: ``(B, n)`` configurations [rad].
+        max_joint_step: The env's ``max_joint_step`` [rad].
+        gains: As :class:`ControllerPolicy`'s, applied to each scene's own parameters.
+        threads: Threads to share the work among.
+
+    Returns:
+        ``(B, n)`` actions in [-1, 1]; zero rows for states inside a forbidden zone.
+    """
+    expert_fields: dict[int, PotentialField] = {}
+    for field in fields:
+        if id(field) not in expert_fields:
+            if not isinstance(field, PotentialField):
+                raise ValueError(f"fields must hold PotentialField objects, got {type(field).__name__}")
+            params = expert_potential_params(gains, field.params)
+            expert_fields[id(field)] = field if params == field.params else dataclasses.replace(field, params=params)
+    steps = bounded_newton_steps(
+        [expert_fields[id(field)] for field in fields],
+        q,
+        max_joint_step,
+        DAMPER_FRACTION,
+        EXPERT_STEP_SIZES["newton"],
+        threads=threads,
+    )
+    return (steps / max_joint_step).astype(np.float32)

@@ -1,0 +1,18 @@
+# DAgger with the Newton expert labelling the learner's states (agents/imitation.py), keyed by env id like the zoo's files.
+# The zoo has no DAgger; newtonpf train --algo dagger reads this file.
+# n_timesteps: env steps in all; the expert drives demo_timesteps of them, then the learner round_timesteps per round.
+NewtonPF/PlanarReach-v1: &planar
+  policy: MultiInputPolicy
+  n_timesteps: !!float 5e5
+  demo_timesteps: !!float 1e5
+  round_timesteps: !!float 4e4
+  epochs: 10
+  batch_size: 256
+  learning_rate: !!float 1e-3
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256, 256], vf=[256, 256]), log_std_init=-2.0)"
+  expert_lookahead: 16
+  expert_gains: margin
+
+NewtonPF/PlanarReachEasy-v1: *planar
+NewtonPF/PlanarReachHard-v1: *planar
+NewtonPF/PlanarReachSparse-v1: *planar

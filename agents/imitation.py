@@ -1,0 +1,401 @@
+"""Imitation of the Newton expert: behaviour cloning (BC) and DAgger, on an SB3 policy.
+
+Written here, small, rather than taken from the ``imitation`` package (the usual
+home of BC and DAgger for SB3): it pins gymnasium 0.29 and stable-baselines3 2.2,
+and this project is on gymnasium 1.x and SB3 2.3 or later.
+
+**The learner** is SB3 PPO's ``MultiInputPolicy``, fitted by least squares of its
+mean action to the expert's action (both in the env's [-1, 1] units; SB3 clips
+the acted action to that box). It is saved as a PPO model zip, so that
+:func:`agents.loading.load_agent`, ``newtonpf eval --agent`` and PPO fine-tuning
+take it as it is.
+
+**BC** runs the expert for ``n_timesteps`` env steps of training scenes and fits
+the learner to its (observation, action) pairs for ``epochs`` passes. **DAgger**
+(Ross, Gordon and Bagnell, 2011) starts the same way on ``demo_timesteps``
+steps, then, round after round of ``round_timesteps`` steps until
+``n_timesteps``, lets the learner drive (deterministically), has the expert
+label every state the learner visits, adds those pairs to the data set and
+refits the learner (from its current weights) on all of it.
+
+**How the expert labels a state it does not drive to.** The expert is
+:class:`~gym_newtonpf.expert.ControllerPolicy` with its lookahead and
+``replan=False``, running beside whichever policy acts. At the start of each
+episode it plans its route from the start configuration, exactly as when it
+drives: the scene and the start are all it knows. At every visited state its
+label is that route's controller acting on the measured configuration: heading
+for the chosen waypoint until the visited end effector comes within 0.1 m of it
+(or for 150 ticks), then for the goal, bounded and damped as always. A label is
+so a function of the scene, the start and the states visited so far, never of
+what the learner will do next. Replanning is off because the learner leaves the
+expert's predicted path at once, and a plan per label costs 5 to 20 ms.
+
+**Model selection** uses the validation scenes after every round
+(``best_model.zip``); the data come from training scenes, drawn from
+:data:`~agents.seeds.TRAINING_SEEDS` by a generator seeded with the run seed.
+A tenth of the first round's expert episodes is held out of the fit: the
+root-mean-square action error on it (``heldout_action_rmse``) says how well the
+learner fits the expert on states the expert itself visits.
+
+**Resuming.** The data set, the learner and the optimiser are checkpointed after
+every round (``state.json`` last); rerunning the same command continues from the
+last whole round.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+from tqdm.auto import tqdm
+
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
+from agents.training import _write_json, library_versions, make_training_env, validation_record
+from agents.zoo_config import config_path, read_entry
+from controllers._validation import check_positive_int
+from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy
+
+IMITATION_RUNS = ("bc", "dagger")
+#: Share of the first round's expert episodes held out of the fit.
+HELDOUT_SHARE = 0.1
+
+
+@dataclass(frozen=True)
+class ImitationConfig:
+    """An imitation run's settings (one env's entry of ``agents/configs/bc.yml`` or ``dagger.yml``).
+
+    Attributes:
+        n_timesteps: Env steps in all, expert and learner together.
+        demo_timesteps: Env steps the expert drives first (BC: all of them).
+        round_timesteps: Env steps the learner drives per DAgger round (0 for BC).
+        epochs: Passes over the data set per fit.
+        batch_size: Pairs per gradient step.
+        learning_rate: Adam's step size.
+        policy_kwargs: SB3 ``policy_kwargs`` of the PPO ``MultiInputPolicy`` (a zoo-style string or a dict).
+        expert_lookahead: The labelling expert's waypoints (0: reactive).
+        expert_gains: The labelling expert's gains (``"margin"`` or ``"paper"``).
+    """
+
+    n_timesteps: int
+    demo_timesteps: int
+    round_timesteps: int
+    epochs: int
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    policy_kwargs: Any = "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-2.0)"
+    expert_lookahead: int = DEFAULT_LOOKAHEAD
+    expert_gains: str = DEFAULT_GAINS
+
+    @classmethod
+    def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
+        entry = dict(entry)
+        entry.pop("policy", None)
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(entry) - known)
+        if unknown:
+            raise ValueError(f"{algo} config: unknown keys {unknown}; valid: {', '.join(sorted(known))}")
+        for key in ("n_timesteps", "demo_timesteps", "round_timesteps"):
+            if key in entry:
+                entry[key] = int(float(entry[key]))
+        if algo == "bc":
+            entry.setdefault("demo_timesteps", entry.get("n_timesteps"))
+            entry.setdefault("round_timesteps", 0)
+        config = cls(**entry)
+        check_positive_int("n_timesteps", config.n_timesteps)
+        check_positive_int("demo_timesteps", config.demo_timesteps)
+        check_positive_int("epochs", config.epochs)
+        check_positive_int("batch_size", config.batch_size)
+        check_positive_int("expert_lookahead", config.expert_lookahead, minimum=0)
+        if algo == "dagger":
+            check_positive_int("round_timesteps", config.round_timesteps)
+        if config.demo_timesteps > config.n_timesteps:
+            raise ValueError(f"demo_timesteps ({config.demo_timesteps}) must not exceed n_timesteps ({config.n_timesteps})")
+        return config
+
+
+class Dataset:
+    """Observation-action pairs, growing round by round; saved as one ``.npz``."""
+
+    def __init__(self) -> None:
+        self.observations: dict[str, list[NDArray[np.float32]]] = {}
+        self.actions: list[NDArray[np.float32]] = []
+        self.episode_ids: list[int] = []
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def add(self, observation: dict[str, NDArray[np.float32]], action: NDArray[np.float32], episode: int) -> None:
+        for key, value in observation.items():
+            self.observations.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
+        self.actions.append(np.asarray(action, dtype=np.float32))
+        self.episode_ids.append(episode)
+
+    def arrays(self, mask: NDArray[np.bool_] | None = None) -> tuple[dict[str, NDArray[np.float32]], NDArray[np.float32]]:
+        """``({key: (N, ...)}, (N, n))``, optionally only where ``mask``."""
+        observations = {key: np.stack(values) for key, values in self.observations.items()}
+        actions = np.stack(self.actions)
+        if mask is None:
+            return observations, actions
+        return {key: value[mask] for key, value in observations.items()}, actions[mask]
+
+    def save(self, path: Path) -> None:
+        observations, actions = self.arrays()
+        partial = path.with_name(path.name + ".partial.npz")
+        arrays: dict[str, Any] = {"actions": actions, "episode_ids": np.array(self.episode_ids)}
+        arrays.update({f"obs_{key}": value for key, value in observations.items()})
+        np.savez_compressed(partial, **arrays)
+        partial.replace(path)
+
+    @classmethod
+    def load(cls, path: Path, size: int) -> Dataset:
+        """The first ``size`` pairs saved at ``path``."""
+        dataset = cls()
+        with np.load(path) as archive:
+            keys = [name[4:] for name in archive.files if name.startswith("obs_")]
+            observations = {key: archive[f"obs_{key}"][:size] for key in keys}
+            actions, episodes = archive["actions"][:size], archive["episode_ids"][:size]
+        dataset.observations = {key: list(value) for key, value in observations.items()}
+        dataset.actions, dataset.episode_ids = list(actions), [int(e) for e in episodes]
+        return dataset
+
+
+def collect(
+    env: gym.Env[Any, Any],
+    labeller: ControllerPolicy,
+    learner: Any,
+    seeds: Any,
+    budget: int,
+    dataset: Dataset,
+    first_episode: int,
+    progress: Any = None,
+) -> tuple[int, int]:
+    """Episodes from ``seeds`` until ``budget`` env steps: ``learner`` acts (the expert if ``None``), the expert labels.
+
+    Returns:
+        The env steps taken and the episodes run (the last episode finishes even past the budget).
+    """
+    steps = episodes = 0
+    while steps < budget:
+        observation, _ = env.reset(seed=int(next(seeds)))
+        while True:
+            label, _ = labeller.predict(observation)
+            action = label if learner is None else learner.predict(observation, deterministic=True)[0]
+            dataset.add(observation, label, first_episode + episodes)
+            observation, _, terminated, truncated, _ = env.step(np.asarray(action, dtype=np.float32))
+            steps += 1
+            if progress is not None:
+                progress.update(1)
+            if terminated or truncated:
+                break
+        episodes += 1
+    return steps, episodes
+
+
+def _training_seeds(seed: int) -> Any:
+    rng = np.random.default_rng([seed, 8])
+    while True:
+        yield int(rng.integers(*TRAINING_SEEDS))
+
+
+def _policy_mean(policy: Any, observations: dict[str, Any]) -> Any:
+    return policy.get_distribution(observations).distribution.mean
+
+
+def fit(
+    model: Any,
+    optimizer: Any,
+    observations: dict[str, NDArray[np.float32]],
+    actions: NDArray[np.float32],
+    epochs: int,
+    batch_size: int,
+    seed: int,
+) -> float:
+    """``epochs`` passes of least squares of the policy's mean action on ``actions``; the last epoch's mean loss."""
+    import torch
+
+    policy = model.policy
+    policy.set_training_mode(True)
+    generator = np.random.default_rng(seed)
+    target_all = torch.as_tensor(actions)
+    tensors = {key: torch.as_tensor(value) for key, value in observations.items()}
+    loss_sum, batches = 0.0, 0
+    for _ in range(epochs):
+        order = torch.as_tensor(generator.permutation(len(actions)))
+        loss_sum, batches = 0.0, 0
+        for start in range(0, len(actions), batch_size):
+            index = order[start : start + batch_size]
+            mean = _policy_mean(policy, {key: value[index] for key, value in tensors.items()})
+            loss = torch.nn.functional.mse_loss(mean, target_all[index])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            loss_sum, batches = loss_sum + loss.item(), batches + 1
+    policy.set_training_mode(False)
+    return loss_sum / max(batches, 1)
+
+
+def action_rmse(model: Any, observations: dict[str, NDArray[np.float32]], actions: NDArray[np.float32]) -> float:
+    """Root-mean-square difference between the learner's acted (clipped) action and ``actions``."""
+    predicted, _ = model.predict(observations, deterministic=True)
+    return float(np.sqrt(np.mean((np.clip(predicted, -1.0, 1.0) - actions) ** 2)))
+
+
+@dataclass(frozen=True)
+class ImitationSpec:
+    """What ``newtonpf train --algo bc|dagger`` was asked for (fields as :class:`agents.training.RunSpec`)."""
+
+    algo: str
+    env_id: str
+    seed: int
+    out: Path
+    steps: int | None = None
+    config: Path | None = None
+    eval_episodes: int = 50
+
+    def __post_init__(self) -> None:
+        if self.algo not in IMITATION_RUNS:
+            raise ValueError(f"algo must be one of {IMITATION_RUNS}, got {self.algo!r}")
+        check_positive_int("seed", self.seed, minimum=0)
+        if self.steps is not None:
+            check_positive_int("steps", self.steps)
+        check_positive_int("eval_episodes", self.eval_episodes)
+
+
+def _new_model(env: gym.Env[Any, Any], config: ImitationConfig, seed: int) -> Any:
+    from stable_baselines3 import PPO
+
+    from agents.zoo_config import _evaluate
+
+    kwargs = _evaluate("policy_kwargs", config.policy_kwargs) if isinstance(config.policy_kwargs, str) else config.policy_kwargs
+    return PPO("MultiInputPolicy", env, policy_kwargs=kwargs, seed=seed, device="cpu", verbose=0)
+
+
+def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any]:
+    """Run (or resume) BC or DAgger to its budget; the final and best validation records.
+
+    Raises:
+        ValueError: For a bad config, or an ``OUT`` that holds a different run.
+    """
+    import torch
+    from stable_baselines3 import PPO
+
+    path = spec.config if spec.config is not None else config_path(spec.algo)
+    entry = read_entry(path, spec.env_id)
+    config = ImitationConfig.from_entry(entry, spec.algo)
+    budget = spec.steps if spec.steps is not None else config.n_timesteps
+    document = {
+        "algo": spec.algo,
+        "env_id": spec.env_id,
+        "seed": spec.seed,
+        "steps": budget,
+        "eval_episodes": spec.eval_episodes,
+        "validation_seed": VALIDATION_SEED,
+        "config_file": str(path),
+        "hyperparams": entry,
+    }
+    out = spec.out
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint = out / "checkpoint"
+    state_path = checkpoint / "state.json"
+    if (out / "config.json").is_file():
+        saved = json.loads((out / "config.json").read_text())
+        different = [
+            k for k in ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams") if saved.get(k) != document[k]
+        ]
+        if different:
+            raise ValueError(
+                f"{out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
+            )
+    else:
+        _write_json(out / "config.json", {**document, "versions": library_versions(), "command": sys.argv})
+
+    env = make_training_env(spec.env_id, {}, None, False)
+    eval_env = make_training_env(spec.env_id, {}, None, False)
+    labeller = ControllerPolicy(env, "newton", lookahead=config.expert_lookahead, gains=config.expert_gains, replan=False)
+    seeds = _training_seeds(spec.seed)
+    torch.manual_seed(spec.seed)
+    if state_path.is_file():
+        state = json.loads(state_path.read_text())
+        model = PPO.load(checkpoint / "model.zip", env=env, device="cpu")
+        dataset = Dataset.load(checkpoint / "dataset.npz", state["pairs"])
+        metrics = json.loads((out / "metrics.json").read_text())[: state["rounds"]]
+        for _ in range(state["seeds_drawn"]):
+            next(seeds)
+    else:
+        state = {"rounds": 0, "pairs": 0, "steps": 0, "episodes": 0, "seeds_drawn": 0, "demo_episodes": 0, "wall_s": 0.0}
+        model, dataset, metrics = _new_model(env, config, spec.seed), Dataset(), []
+    optimizer = torch.optim.Adam(model.policy.parameters(), lr=config.learning_rate)
+    optimizer_path = checkpoint / "optimizer.pt"
+    if state["rounds"] and optimizer_path.is_file():
+        optimizer.load_state_dict(torch.load(optimizer_path))
+    clock = time.perf_counter() - state["wall_s"]
+    bar = tqdm(total=budget, initial=state["steps"], desc=f"{spec.algo} on {spec.env_id}", unit="step", disable=not progress)
+    try:
+        while state["steps"] < budget:
+            first = state["rounds"] == 0
+            round_budget = min(config.demo_timesteps if first else config.round_timesteps, budget - state["steps"])
+            if not first and spec.algo == "bc":
+                break
+            steps, episodes = collect(
+                env, labeller, None if first else model, seeds, round_budget, dataset, state["episodes"], bar
+            )
+            state["steps"] += steps
+            state["episodes"] += episodes
+            state["seeds_drawn"] += episodes
+            if first:
+                state["demo_episodes"] = episodes
+            heldout_episodes = max(1, round(HELDOUT_SHARE * state["demo_episodes"]))
+            ids = np.array(dataset.episode_ids)
+            heldout = ids < heldout_episodes
+            train_obs, train_actions = dataset.arrays(~heldout)
+            loss = fit(model, optimizer, train_obs, train_actions, config.epochs, config.batch_size, spec.seed + state["rounds"])
+            held_obs, held_actions = dataset.arrays(heldout)
+            record = {
+                "round": state["rounds"],
+                "timesteps": state["steps"],
+                "pairs": int((~heldout).sum()),
+                "train_loss": loss,
+                "heldout_action_rmse": action_rmse(model, held_obs, held_actions),
+                **validation_record(eval_env, model, spec.eval_episodes),
+            }
+            state["rounds"] += 1
+            record["wall_s"] = round(time.perf_counter() - clock, 1)
+            metrics.append(record)
+            bar.write(
+                f"round {record['round']}: {record['timesteps']} steps, {record['pairs']} pairs, "
+                f"held-out rmse {record['heldout_action_rmse']:.3f}, validation success {record['success_rate']:.2f}, "
+                f"collisions {record['collision_rate']:.2f}"
+            )
+            best = max(metrics[:-1], key=_score) if len(metrics) > 1 else None
+            if best is None or _score(record) > _score(best):
+                model.save(out / "best_model.zip")
+            checkpoint.mkdir(exist_ok=True)
+            model.save(checkpoint / "model.zip")
+            torch.save(optimizer.state_dict(), optimizer_path)
+            dataset.save(checkpoint / "dataset.npz")
+            _write_json(out / "metrics.json", metrics)
+            state["pairs"], state["wall_s"] = len(dataset), time.perf_counter() - clock
+            _write_json(state_path, state)  # last: a state.json always describes a whole checkpoint
+        model.save(out / "model.zip")
+    finally:
+        bar.close()
+        env.close()
+        eval_env.close()
+    return {
+        "out": str(out),
+        "model": str(out / "model.zip"),
+        "best_model": str(out / "best_model.zip"),
+        "final": metrics[-1] if metrics else None,
+        "best": max(metrics, key=_score) if metrics else None,
+    }
+
+
+def _score(record: dict[str, Any]) -> tuple[float, float]:
+    return (record["success_rate"], -record["collision_rate"])
