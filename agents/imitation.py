@@ -107,6 +107,9 @@ class ImitationConfig:
         if algo == "bc":
             entry.setdefault("demo_timesteps", entry.get("n_timesteps"))
             entry.setdefault("round_timesteps", 0)
+        missing = sorted({"n_timesteps", "demo_timesteps", "round_timesteps", "epochs"} - set(entry))
+        if missing:
+            raise ValueError(f"{algo} config: missing keys {missing}")
         config = cls(**entry)
         check_positive_int("n_timesteps", config.n_timesteps)
         check_positive_int("demo_timesteps", config.demo_timesteps)
@@ -245,6 +248,26 @@ def action_rmse(model: Any, observations: dict[str, NDArray[np.float32]], action
     """Root-mean-square difference between the learner's acted (clipped) action and ``actions``."""
     predicted, _ = model.predict(observations, deterministic=True)
     return float(np.sqrt(np.mean((np.clip(predicted, -1.0, 1.0) - actions) ** 2)))
+
+
+def on_policy_rmse(model: Any, env: gym.Env[Any, Any], labeller: ControllerPolicy, seeds: Any) -> float:
+    """The learner's root-mean-square action error against the expert's labels on the states it drives to.
+
+    The quantity DAgger minimises and behaviour cloning does not see: one episode
+    per seed in ``seeds``, the learner acting (deterministic), ``labeller`` labelling.
+    """
+    errors = []
+    for seed in seeds:
+        observation, _ = env.reset(seed=int(seed))
+        while True:
+            label, _ = labeller.predict(observation)
+            action, _ = model.predict(observation, deterministic=True)
+            action = np.clip(action, -1.0, 1.0)
+            errors.append(np.mean((action - label) ** 2))
+            observation, _, terminated, truncated, _ = env.step(action.astype(np.float32))
+            if terminated or truncated:
+                break
+    return float(np.sqrt(np.mean(errors)))
 
 
 @dataclass(frozen=True)

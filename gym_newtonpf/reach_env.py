@@ -18,6 +18,8 @@ from controllers.field import NearestObstacles, PotentialField, nearest_obstacle
 from controllers.paper import PAPER_SETUP
 from controllers.potentials.params import PotentialParams
 from controllers.sweep import compute_sweep_radii, find_sweep_entry
+from gym_newtonpf.obstacle_list import COLUMNS as OBSTACLE_COLUMNS
+from gym_newtonpf.obstacle_list import encode_obstacles
 from gym_newtonpf.overlay import draw_goal
 from gym_newtonpf.reward import RewardParams, compute_reward, point_distance, transition_reward
 from gym_newtonpf.scene_sampler import SCENE_ATTEMPTS, check_difficulty, sample_scene
@@ -75,6 +77,10 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
     | | ``[3n+3, 6n+3)`` | per link: vector to its nearest obstacle (link-major, x y z), 0 beyond the range | m |
     | ``achieved_goal`` | ``[0, 3)`` | end-effector position | m |
     | ``desired_goal`` | ``[0, 3)`` | goal position | m |
+    | ``obstacles`` | ``[0, 5K)`` | with ``obstacle_slots=K > 0`` only: per obstacle, centre x y z, bounding radius, 1 | m |
+
+    The ``obstacles`` rows are ordered nearest the base first, and zero rows pad
+    the set to ``K`` (:mod:`gym_newtonpf.obstacle_list`).
 
     ## Rewards
 
@@ -130,7 +136,9 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
     ``max_joint_step`` (0.02 rad: 1.2 rad/s at 60 Hz), ``substeps`` (2), ``timestep`` (1/120 s),
     ``tolerance`` (0.02 m), ``safety_margin`` (0.02 m), ``sensing_range`` (0.5 m),
     ``potential_params`` (:data:`controllers.paper.PAPER_SETUP`'s, whose
-    :math:`\\rho_0` defines the forbidden zones), ``render_mode`` (``None``,
+    :math:`\\rho_0` defines the forbidden zones), ``obstacle_slots`` (0: no
+    ``obstacles`` key; a scene with more obstacles than slots raises ``ValueError``
+    at reset), ``render_mode`` (``None``,
     ``"rgb_array"`` or ``"human"``), ``render_width``/``render_height`` (480).
 
     Random scenes are checked to fit the arm at construction, by one trial draw:
@@ -166,6 +174,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         safety_margin: float = 0.02,
         sensing_range: float = 0.5,
         potential_params: PotentialParams | None = None,
+        obstacle_slots: int = 0,
         render_mode: str | None = None,
         render_width: int = 480,
         render_height: int = 480,
@@ -187,6 +196,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             safety_margin=safety_margin,
             sensing_range=sensing_range,
             potential_params=potential_params,
+            obstacle_slots=obstacle_slots,
             render_mode=render_mode,
             render_width=render_width,
             render_height=render_height,
@@ -224,11 +234,15 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self.substeps = check_positive_int("substeps", substeps)
         self.timestep = check_positive("timestep", timestep)
         self.sensing_range = check_positive("sensing_range", sensing_range)
+        self.obstacle_slots = check_positive_int("obstacle_slots", obstacle_slots, minimum=0)
         self.potential_params = PAPER_SETUP.potential_params if potential_params is None else potential_params
         if not isinstance(self.potential_params, PotentialParams):
             raise ValueError(f"potential_params must be PotentialParams or None, got {type(self.potential_params).__name__}")
         if scene == "random":
             self._check_random_scenes_fit()
+            count = self.difficulty.n_obstacles if n_obstacles is None else n_obstacles
+            if self.obstacle_slots and count > self.obstacle_slots:
+                raise ValueError(f"obstacle_slots must be at least the scenes' {count} obstacles (or 0), got {obstacle_slots}")
         else:
             self._check_scene(paper_scene(scene, self.chain.n_joints))  # a short arm cannot reach the paper's goals
         self.render_mode = render_mode
@@ -243,13 +257,16 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         low = np.concatenate(
             [np.full(n, -2 * np.pi), np.full(n, -2 * np.pi), np.full(3, -reach), np.full(n, -reach), np.full(3 * n, -reach)]
         )
-        self.observation_space = spaces.Dict(  # type: ignore[assignment]
-            {
-                "observation": spaces.Box(low.astype(np.float32), -low.astype(np.float32), (size,), np.float32),
-                "achieved_goal": spaces.Box(-reach, reach, (3,), np.float32),
-                "desired_goal": spaces.Box(-reach, reach, (3,), np.float32),
-            }
-        )
+        keys: dict[str, spaces.Space[Any]] = {
+            "observation": spaces.Box(low.astype(np.float32), -low.astype(np.float32), (size,), np.float32),
+            "achieved_goal": spaces.Box(-reach, reach, (3,), np.float32),
+            "desired_goal": spaces.Box(-reach, reach, (3,), np.float32),
+        }
+        if self.obstacle_slots:
+            # Flat, as SB3's MultiInputPolicy expects of a non-image key; rows of OBSTACLE_COLUMNS.
+            keys["obstacles"] = spaces.Box(-reach, reach, (self.obstacle_slots * OBSTACLE_COLUMNS,), np.float32)
+        self.observation_space = spaces.Dict(keys)  # type: ignore[assignment]
+        self._obstacle_rows = np.zeros((self.obstacle_slots, OBSTACLE_COLUMNS), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
 
         self._sim = BulletSim(self.timestep, gui=render_mode == "human")
@@ -399,6 +416,10 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         if outside.any():
             j = int(np.argmax(outside))
             raise ValueError(f"start[{j}] = {scene.start[j]:g} rad is outside joint {j}'s limits [{low[j]:g}, {high[j]:g}] rad")
+        if self.obstacle_slots and len(scene.obstacles) > self.obstacle_slots:
+            raise ValueError(
+                f"obstacle_slots must be at least the scene's {len(scene.obstacles)} obstacles (or 0), got {self.obstacle_slots}"
+            )
         offset = float(np.linalg.norm(scene.goal - self.chain.base_position))
         if offset > self._reach:
             # The rewards' order rests on it (gym_newtonpf.reward), and no configuration could succeed anyway.
@@ -417,6 +438,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             self._sim.move_body("goal", scene.goal)
         self.scene = scene
         self.field = PotentialField(self.chain, scene.goal, scene.obstacles, self.potential_params)
+        if self.obstacle_slots:
+            self._obstacle_rows = encode_obstacles(scene.obstacles, self.obstacle_slots)
 
     def check_action(self, action: Any) -> NDArray[np.float64]:
         """``action`` as a float64 ``(n,)`` array, or ``ValueError`` for a wrong shape, a NaN or an entry outside [-1, 1]."""
@@ -459,6 +482,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             "achieved_goal": achieved,
             "desired_goal": desired,
         }
+        if self.obstacle_slots:
+            observation["obstacles"] = self._obstacle_rows.flatten()  # a copy: every observation is new data
         info = {
             "is_success": bool(distance <= self.reward_params.tolerance and not collided),
             "collision": collided,

@@ -1,0 +1,132 @@
+"""Behaviour cloning and DAgger (agents/imitation.py): smoke runs, the fit, DAgger against BC, resuming."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from agents.imitation import HELDOUT_SHARE, Dataset, ImitationConfig, ImitationSpec, on_policy_rmse, train_imitation
+from agents.loading import load_agent
+from agents.seeds import VALIDATION_SEED
+from agents.training import make_training_env
+from gym_newtonpf.expert import ControllerPolicy
+
+ENV_ID = "NewtonPF/PlanarReachEasy-v1"
+SMALL_NET = "dict(net_arch=dict(pi=[128, 128], vf=[64]), log_std_init=-2.0)"
+
+
+def write_config(tmp_path: Path, algo: str, **entry: object) -> Path:
+    """A config for the reactive expert (cheap labels), small nets."""
+    path = tmp_path / f"{algo}.yml"
+    base = {"policy": "MultiInputPolicy", "epochs": 10, "policy_kwargs": SMALL_NET, "expert_lookahead": 0}
+    path.write_text(yaml.safe_dump({ENV_ID: {**base, **entry}}))
+    return path
+
+
+@pytest.mark.parametrize("algo", ["bc", "dagger"])
+def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: str) -> None:
+    entry: dict[str, object] = {"n_timesteps": 900, "epochs": 2}
+    if algo == "dagger":
+        entry.update(demo_timesteps=500, round_timesteps=200)
+    config = write_config(tmp_path, algo, **entry)
+    result = train_imitation(ImitationSpec(algo, ENV_ID, 0, tmp_path / "run", config=config, eval_episodes=2), progress=False)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    # Episodes finish even past a round's budget, so DAgger's round count depends on their lengths.
+    assert (len(metrics) == 1) if algo == "bc" else (len(metrics) >= 2)
+    assert metrics[-1]["timesteps"] >= 900 and [r["round"] for r in metrics] == list(range(len(metrics)))
+    assert result["final"] == metrics[-1] and 0.0 <= metrics[-1]["success_rate"] <= 1.0
+    env = make_training_env(ENV_ID, {}, None, False)
+    name, model = load_agent(str(tmp_path / "run" / "model.zip"), env)
+    assert name == "ppo"  # saved as a PPO model: PPO can fine-tune it, the evaluator loads it
+    observation, _ = env.reset(seed=VALIDATION_SEED)
+    action, _ = model.predict(observation, deterministic=True)
+    assert action.shape == (15,)
+    env.close()
+
+
+def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"dagger config: unknown keys \['rounds'\]"):
+        ImitationConfig.from_entry(
+            {"n_timesteps": 10, "demo_timesteps": 5, "round_timesteps": 5, "epochs": 1, "rounds": 3}, "dagger"
+        )
+    with pytest.raises(ValueError, match=r"demo_timesteps \(50\) must not exceed n_timesteps \(10\)"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "demo_timesteps": 50, "round_timesteps": 5, "epochs": 1}, "dagger")
+    with pytest.raises(ValueError, match=r"dagger config: missing keys \['round_timesteps'\]"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "demo_timesteps": 5, "epochs": 1}, "dagger")
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1}, "bc").demo_timesteps == 10
+    with pytest.raises(ValueError, match="algo must be one of"):
+        ImitationSpec("gail", ENV_ID, 0, tmp_path)
+
+
+@pytest.mark.slow
+def test_bc_fits_the_expert_on_held_out_expert_states(tmp_path: Path) -> None:
+    # The bound: the cloned policy explains at least half of the variance of the expert's actions on
+    # expert episodes it never trained on (R^2 >= 0.5), i.e. its error is at most 1/sqrt(2) of the
+    # error of the best constant action.
+    config = write_config(tmp_path, "bc", n_timesteps=20_000)
+    out = tmp_path / "bc"
+    result = train_imitation(ImitationSpec("bc", ENV_ID, 0, out, config=config, eval_episodes=2), progress=False)
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    dataset = Dataset.load(out / "checkpoint" / "dataset.npz", state["pairs"])
+    ids = np.array(dataset.episode_ids)
+    heldout = ids < max(1, round(HELDOUT_SHARE * state["demo_episodes"]))
+    _, train_actions = dataset.arrays(~heldout)
+    _, held_actions = dataset.arrays(heldout)
+    constant_mse = float(np.mean((held_actions - train_actions.mean(axis=0)) ** 2))
+    rmse = result["final"]["heldout_action_rmse"]
+    assert heldout.sum() > 1000
+    assert rmse**2 <= 0.5 * constant_mse, f"held-out rmse {rmse:.3f} against a constant's {np.sqrt(constant_mse):.3f}"
+
+
+@pytest.mark.slow
+def test_dagger_improves_on_bc_in_the_same_budget(tmp_path: Path) -> None:
+    budget = 20_000
+    bc_config = write_config(tmp_path, "bc", n_timesteps=budget)
+    dagger_config = write_config(tmp_path, "dagger", n_timesteps=budget, demo_timesteps=8_000, round_timesteps=4_000)
+    results = {}
+    for algo, config in (("bc", bc_config), ("dagger", dagger_config)):
+        out = tmp_path / algo
+        train_imitation(ImitationSpec(algo, ENV_ID, 0, out, config=config, eval_episodes=2), progress=False)
+        env = make_training_env(ENV_ID, {}, None, False)
+        _, model = load_agent(str(out / "model.zip"), env)
+        labeller = ControllerPolicy(env, "newton", lookahead=0)
+        results[algo] = on_policy_rmse(model, env, labeller, range(VALIDATION_SEED, VALIDATION_SEED + 10))
+        env.close()
+    # DAgger trains on the states its learner reaches; BC only on the expert's, and errs more off them.
+    assert results["dagger"] < results["bc"], results
+
+
+@pytest.mark.slow
+def test_a_killed_dagger_run_resumes_and_keeps_its_finished_rounds(tmp_path: Path) -> None:
+    config = write_config(tmp_path, "dagger", n_timesteps=3_000, demo_timesteps=1_000, round_timesteps=500, epochs=2)
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "agents.cli", "train", "--algo", "dagger", "--env", ENV_ID, "--config", str(config)]
+    command += ["--eval-episodes", "1", "--out", str(out), "--quiet"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state = out / "checkpoint" / "state.json"
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and process.poll() is None:
+        if state.is_file() and json.loads(state.read_text())["rounds"] >= 2:
+            break
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    saved = json.loads(state.read_text())
+    finished = json.loads((out / "metrics.json").read_text())[: saved["rounds"]]
+    assert not (out / "model.zip").exists()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics[: len(finished)] == finished
+    assert [record["round"] for record in metrics] == list(range(len(metrics)))
+    assert metrics[-1]["timesteps"] >= 3_000 and (out / "model.zip").is_file()
+    final = json.loads(state.read_text())
+    assert final["pairs"] > saved["pairs"]

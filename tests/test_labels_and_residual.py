@@ -1,0 +1,160 @@
+"""Batched expert labels equal the expert policy's actions; the residual wrapper starts exactly at the expert."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gym_newtonpf  # noqa: F401  (registers the ids)
+from controllers.batch import bounded_newton_steps
+from gym_newtonpf.expert import ControllerPolicy, reactive_labels
+from gym_newtonpf.residual import ResidualAction
+
+
+def visited_states(env: gym.Env, gains: str, episodes: int = 6, noise: float = 0.4) -> tuple[list, np.ndarray, np.ndarray]:
+    """States a noisy expert visits on several scenes, with the reactive expert's action at each."""
+    policy = ControllerPolicy(env, "newton", lookahead=0, gains=gains)
+    rng = np.random.default_rng(0)
+    fields, states, actions = [], [], []
+    for seed in range(episodes):
+        observation, _ = env.reset(seed=seed)
+        for _ in range(80):
+            action, _ = policy.predict(observation)
+            fields.append(env.unwrapped.field)
+            states.append(np.asarray(observation["observation"][:15], dtype=np.float64))
+            actions.append(action)
+            noisy = np.clip(action + noise * rng.standard_normal(15), -1, 1).astype(np.float32)
+            observation, _, terminated, truncated, _ = env.step(noisy)
+            if terminated or truncated:
+                break
+    return fields, np.array(states), np.array(actions)
+
+
+@pytest.mark.parametrize("gains", ["margin", "paper"])
+def test_batched_labels_equal_the_expert_policy_bit_for_bit(gains: str) -> None:
+    env = gym.make("NewtonPF/PlanarReach-v1")
+    fields, states, expected = visited_states(env, gains)
+    assert len(fields) > 50 and len({id(f) for f in fields}) == 6  # many states, on six scenes
+    for threads in (1, 2):
+        np.testing.assert_array_equal(reactive_labels(fields, states, env.unwrapped.max_joint_step, gains, threads), expected)
+    env.close()
+
+
+def test_batched_labels_stop_at_joint_limits_and_give_zero_inside_a_zone() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest2-v1")
+    env.reset(seed=0)
+    policy = ControllerPolicy(env, "newton", lookahead=0)
+    field = env.unwrapped.field
+    limit = env.unwrapped.chain.joint_limits[0, 1]
+    at_limit = np.zeros(15)
+    at_limit[0] = limit - 1e-4  # the base joint next to its limit: the bounded step stops it there
+    observation, _ = env.reset(seed=0, options={"start": at_limit})
+    expected, _ = policy.predict(observation)
+    q = np.asarray(observation["observation"][:15], dtype=np.float64)
+    got = reactive_labels([field], q[None, :], env.unwrapped.max_joint_step)[0]
+    np.testing.assert_array_equal(got, expected)
+    assert q[0] + got[0] * env.unwrapped.max_joint_step <= limit
+    # A configuration inside a forbidden zone: the policy would act with zeros, and so does the batch.
+    inside = next(
+        np.array([angle] + [0.0] * 14)
+        for angle in np.linspace(-np.pi, np.pi, 2001)
+        if field.compute_obstacle_distances(np.array([angle] + [0.0] * 14)).min() < field.params.obstacles.rho0
+    )
+    steps = bounded_newton_steps([field, field], np.stack([q, inside]), 0.02)
+    assert np.any(steps[0] != 0.0) and np.all(steps[1] == 0.0)
+    env.close()
+
+
+def test_batched_labels_refuse_bad_input_with_the_bad_value() -> None:
+    env = gym.make("NewtonPF/PlanarReach-v1")
+    env.reset(seed=0)
+    field = env.unwrapped.field
+    with pytest.raises(ValueError, match=r"q must be \(B, n\) with B = len\(fields\) = 2, got shape \(1, 15\)"):
+        bounded_newton_steps([field, field], np.zeros((1, 15)), 0.02)
+    with pytest.raises(ValueError, match="q must be finite"):
+        bounded_newton_steps([field], np.full((1, 15), np.nan), 0.02)
+    with pytest.raises(ValueError, match="fields\\[0\\] has 15 joints but q has 3 columns"):
+        bounded_newton_steps([field], np.zeros((1, 3)), 0.02)
+    with pytest.raises(ValueError, match="max_joint_step"):
+        bounded_newton_steps([field], np.zeros((1, 15)), -1.0)
+    with pytest.raises(ValueError, match="fields must hold PotentialField objects, got str"):
+        reactive_labels(["scene"], np.zeros((1, 15)), 0.02)  # type: ignore[list-item]
+    env.close()
+
+
+def test_a_zero_residual_is_exactly_the_reactive_expert() -> None:
+    plain, residual = gym.make("NewtonPF/PlanarReach-v1"), ResidualAction(gym.make("NewtonPF/PlanarReach-v1"))
+    policy = ControllerPolicy(plain, "newton", lookahead=0)
+    assert "base_action" in residual.observation_space.spaces
+    for seed in range(4):
+        observation, _ = plain.reset(seed=seed)
+        wrapped, _ = residual.reset(seed=seed)
+        while True:
+            action, _ = policy.predict(observation)
+            np.testing.assert_array_equal(wrapped["base_action"], action)
+            observation, reward, terminated, truncated, _ = plain.step(action)
+            wrapped, wrapped_reward, *ends, wrapped_info = residual.step(np.zeros(15, dtype=np.float32))
+            np.testing.assert_array_equal(wrapped["observation"], observation["observation"])
+            assert wrapped_reward == reward and wrapped_info["safety_filter_scale"] == 1.0
+            assert wrapped_info["policy_time_us"] > 0.0
+            if terminated or truncated:
+                assert ends == [terminated, truncated]
+                break
+    plain.close()
+    residual.close()
+
+
+def test_a_residual_correction_changes_the_action_and_passes_the_damper() -> None:
+    plain, residual = gym.make("NewtonPF/PlanarReach-v1"), ResidualAction(gym.make("NewtonPF/PlanarReach-v1"), scale=1.0)
+    policy = ControllerPolicy(plain, "newton", lookahead=0)
+    observation, _ = plain.reset(seed=0)
+    residual.reset(seed=0)
+    action, _ = policy.predict(observation)
+    observation, *_ = plain.step(action)
+    wrapped, *_ = residual.step(np.full(15, 0.5, dtype=np.float32))
+    assert np.abs(wrapped["observation"][:15] - observation["observation"][:15]).max() > 1e-3
+    rng = np.random.default_rng(1)
+    scales = []
+    for seed in range(3):
+        residual.reset(seed=seed)
+        while True:
+            *_, terminated, truncated, info = residual.step(rng.uniform(-1, 1, 15).astype(np.float32))
+            scales.append(info["safety_filter_scale"])
+            if terminated or truncated:
+                break
+    assert all(0.0 <= s <= 1.0 for s in scales) and min(scales) < 1.0  # random corrections get damped near obstacles
+    with pytest.raises(ValueError, match="scale"):
+        ResidualAction(gym.make("NewtonPF/PlanarReach-v1"), scale=0.0)
+    with pytest.raises(ValueError, match="action"):
+        residual.step(np.full(15, 2.0, dtype=np.float32))
+    plain.close()
+    residual.close()
+
+
+def test_the_obstacle_list_option_lists_every_obstacle_and_keeps_the_default_observation() -> None:
+    from stable_baselines3.common.env_checker import check_env
+
+    plain = gym.make("NewtonPF/PlanarReachHard-v1")
+    listed = gym.make("NewtonPF/PlanarReachHard-v1", obstacle_slots=20)
+    check_env(listed.unwrapped)
+    assert set(plain.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}
+    observation, _ = plain.reset(seed=5)
+    with_list, _ = listed.reset(seed=5)
+    np.testing.assert_array_equal(observation["observation"], with_list["observation"])
+    rows = with_list["obstacles"].reshape(20, 5)
+    obstacles = listed.unwrapped.scene.obstacles
+    assert rows.shape == (20, 5) and rows[:, 4].sum() == len(obstacles) and not rows[len(obstacles) :].any()
+    listed_spheres = sorted(tuple(np.round(row[:4], 5)) for row in rows[: len(obstacles)])
+    scene_spheres = sorted(tuple(np.round(np.r_[o.center, o.radius].astype(np.float32), 5)) for o in obstacles)
+    assert listed_spheres == scene_spheres
+    distances = np.linalg.norm(rows[: len(obstacles), :3], axis=1)
+    assert np.all(np.diff(distances) >= 0)  # nearest the base first
+    stepped, *_ = listed.step(np.zeros(15, dtype=np.float32))
+    np.testing.assert_array_equal(stepped["obstacles"].reshape(20, 5), rows)  # static for the episode
+    with pytest.raises(ValueError, match="obstacle_slots must be at least the scenes' 16 obstacles"):
+        gym.make("NewtonPF/PlanarReachHard-v1", obstacle_slots=8)
+    with pytest.raises(ValueError, match="obstacle_slots must be at least the scene's 10 obstacles"):
+        gym.make("NewtonPF/PlanarReachTest2-v1", obstacle_slots=4)
+    plain.close()
+    listed.close()
