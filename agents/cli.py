@@ -115,7 +115,9 @@ def _train(args: argparse.Namespace) -> int:
 
         if args.n_envs is not None or args.safety_filter or args.eval_freq is not None:
             raise ValueError(f"--n-envs, --safety-filter and --eval-freq are for RL; {args.algo} validates after every round")
-        imitation = ImitationSpec(args.algo, args.env, args.seed, args.out, args.steps, args.config, args.eval_episodes)
+        imitation = ImitationSpec(
+            args.algo, args.env, args.seed, args.out, args.steps, args.config, args.eval_episodes, args.torch_threads
+        )
         print(json.dumps(train_imitation(imitation, progress=not args.quiet), indent=2))
         return 0
     from agents.training import RunSpec, train
@@ -131,6 +133,7 @@ def _train(args: argparse.Namespace) -> int:
         safety_filter=args.safety_filter,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
+        torch_threads=args.torch_threads,
     )
     result = train(spec, progress=not args.quiet)
     print(json.dumps(result, indent=2))
@@ -241,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--safety-filter", action="store_true", help="train and validate behind the expert's damper")
     training.add_argument("--eval-freq", type=int, help="env steps between validations (default: a twentieth of the run)")
     training.add_argument("--eval-episodes", type=int, default=50, help="validation episodes each time (default: 50)")
+    training.add_argument(
+        "--torch-threads", type=int, default=1, help="threads torch may use (default: 1; more oversubscribe a shared machine)"
+    )
     training.add_argument("--quiet", action="store_true", help="no progress bar")
     training.set_defaults(handler=_train)
     return parser

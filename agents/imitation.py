@@ -37,9 +37,10 @@ A tenth of the first round's expert episodes is held out of the fit: the
 root-mean-square action error on it (``heldout_action_rmse``) says how well the
 learner fits the expert on states the expert itself visits.
 
-**Resuming.** The data set, the learner and the optimiser are checkpointed after
-every round (``state.json`` last); rerunning the same command continues from the
-last whole round.
+**Resuming.** Each round's data are checkpointed as soon as they are collected,
+and the learner and the optimiser after its fit (``state.json`` last each time);
+rerunning the same command continues from there: a fit cut short starts again on
+the saved data, a collection cut short starts its round again.
 """
 
 from __future__ import annotations
@@ -281,8 +282,10 @@ class ImitationSpec:
     steps: int | None = None
     config: Path | None = None
     eval_episodes: int = 50
+    torch_threads: int = 1
 
     def __post_init__(self) -> None:
+        check_positive_int("torch_threads", self.torch_threads)
         if self.algo not in IMITATION_RUNS:
             raise ValueError(f"algo must be one of {IMITATION_RUNS}, got {self.algo!r}")
         check_positive_int("seed", self.seed, minimum=0)
@@ -309,6 +312,7 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
     import torch
     from stable_baselines3 import PPO
 
+    torch.set_num_threads(spec.torch_threads)  # agents.training's module docstring says why
     path = spec.config if spec.config is not None else config_path(spec.algo)
     entry = read_entry(path, spec.env_id)
     config = ImitationConfig.from_entry(entry, spec.algo)
@@ -346,13 +350,24 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
     torch.manual_seed(spec.seed)
     if state_path.is_file():
         state = json.loads(state_path.read_text())
-        model = PPO.load(checkpoint / "model.zip", env=env, device="cpu")
+        # Before the first fit there is no learner to load yet, only the expert's data.
+        fitted = state["rounds"] > 0
+        model = PPO.load(checkpoint / "model.zip", env=env, device="cpu") if fitted else _new_model(env, config, spec.seed)
         dataset = Dataset.load(checkpoint / "dataset.npz", state["pairs"])
-        metrics = json.loads((out / "metrics.json").read_text())[: state["rounds"]]
+        metrics = json.loads((out / "metrics.json").read_text())[: state["rounds"]] if fitted else []
         for _ in range(state["seeds_drawn"]):
             next(seeds)
     else:
-        state = {"rounds": 0, "pairs": 0, "steps": 0, "episodes": 0, "seeds_drawn": 0, "demo_episodes": 0, "wall_s": 0.0}
+        state = {
+            "rounds": 0,
+            "collected": False,
+            "pairs": 0,
+            "steps": 0,
+            "episodes": 0,
+            "seeds_drawn": 0,
+            "demo_episodes": 0,
+            "wall_s": 0.0,
+        }
         model, dataset, metrics = _new_model(env, config, spec.seed), Dataset(), []
     optimizer = torch.optim.Adam(model.policy.parameters(), lr=config.learning_rate)
     optimizer_path = checkpoint / "optimizer.pt"
@@ -361,22 +376,27 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
     clock = time.perf_counter() - state["wall_s"]
     bar = tqdm(total=budget, initial=state["steps"], desc=f"{spec.algo} on {spec.env_id}", unit="step", disable=not progress)
     try:
-        while state["steps"] < budget:
+        while True:
             first = state["rounds"] == 0
-            round_budget = min(config.demo_timesteps if first else config.round_timesteps, budget - state["steps"])
-            if not first and spec.algo == "bc":
-                break
-            steps, episodes = collect(
-                env, labeller, None if first else model, seeds, round_budget, dataset, state["episodes"], bar
-            )
-            state["steps"] += steps
-            state["episodes"] += episodes
-            state["seeds_drawn"] += episodes
-            if first:
-                state["demo_episodes"] = episodes
+            if not state["collected"]:
+                if state["steps"] >= budget or (not first and spec.algo == "bc"):
+                    break
+                round_budget = min(config.demo_timesteps if first else config.round_timesteps, budget - state["steps"])
+                learner = None if first else model
+                steps, episodes = collect(env, labeller, learner, seeds, round_budget, dataset, state["episodes"], bar)
+                state["steps"] += steps
+                state["episodes"] += episodes
+                state["seeds_drawn"] += episodes
+                if first:
+                    state["demo_episodes"] = episodes
+                # The round's data are saved before the fit, so that an interruption during the fit keeps them.
+                state["collected"] = True
+                checkpoint.mkdir(exist_ok=True)
+                dataset.save(checkpoint / "dataset.npz")
+                state["pairs"], state["wall_s"] = len(dataset), time.perf_counter() - clock
+                _write_json(state_path, state)
             heldout_episodes = max(1, round(HELDOUT_SHARE * state["demo_episodes"]))
-            ids = np.array(dataset.episode_ids)
-            heldout = ids < heldout_episodes
+            heldout = np.array(dataset.episode_ids) < heldout_episodes
             train_obs, train_actions = dataset.arrays(~heldout)
             loss = fit(model, optimizer, train_obs, train_actions, config.epochs, config.batch_size, spec.seed + state["rounds"])
             held_obs, held_actions = dataset.arrays(heldout)
@@ -388,7 +408,6 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
                 "heldout_action_rmse": action_rmse(model, held_obs, held_actions),
                 **validation_record(eval_env, model, spec.eval_episodes),
             }
-            state["rounds"] += 1
             record["wall_s"] = round(time.perf_counter() - clock, 1)
             metrics.append(record)
             bar.write(
@@ -399,12 +418,12 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             best = max(metrics[:-1], key=_score) if len(metrics) > 1 else None
             if best is None or _score(record) > _score(best):
                 model.save(out / "best_model.zip")
-            checkpoint.mkdir(exist_ok=True)
             model.save(checkpoint / "model.zip")
             torch.save(optimizer.state_dict(), optimizer_path)
-            dataset.save(checkpoint / "dataset.npz")
             _write_json(out / "metrics.json", metrics)
-            state["pairs"], state["wall_s"] = len(dataset), time.perf_counter() - clock
+            state["rounds"] += 1
+            state["collected"] = False
+            state["wall_s"] = time.perf_counter() - clock
             _write_json(state_path, state)  # last: a state.json always describes a whole checkpoint
         model.save(out / "model.zip")
     finally:

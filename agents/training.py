@@ -24,6 +24,11 @@ environments restart their episodes. A command whose algorithm, env, seed,
 steps, environments, safety filter or hyperparameters differ from ``config.json``
 is refused rather than mixed in.
 
+**Threads.** torch runs on ``torch_threads`` threads (1 by default). Its own
+default, a thread per core, oversubscribes a 2-core machine as soon as a second
+process runs: a BC gradient step measured 15 ms on one thread and 210 ms on two
+with another training run beside it.
+
 **Training scenes.** Environment ``i`` of a run with seed ``s`` is seeded
 ``TRAINING_SEEDS[0] + 1000 s + 16 r + i`` on the ``r``-th (re)start, inside the
 training range of :mod:`agents.seeds`; its later scenes come from that seeded
@@ -97,6 +102,7 @@ class RunSpec:
         safety_filter: Wrap every env (training and validation) in :class:`~gym_newtonpf.safety_filter.SafetyFilter`.
         eval_freq: Env steps between validations and checkpoints; a twentieth of the run if ``None``.
         eval_episodes: Validation episodes per evaluation.
+        torch_threads: Threads torch may use (module docstring).
     """
 
     algo: str
@@ -109,8 +115,10 @@ class RunSpec:
     safety_filter: bool = False
     eval_freq: int | None = None
     eval_episodes: int = 50
+    torch_threads: int = 1
 
     def __post_init__(self) -> None:
+        check_positive_int("torch_threads", self.torch_threads)
         if self.algo not in SB3_RUNS:
             raise ValueError(f"algo must be one of {', '.join(SB3_RUNS)}, got {self.algo!r}")
         check_positive_int("seed", self.seed, minimum=0)
@@ -322,6 +330,9 @@ class Run:
         return model
 
     def train(self, progress: bool = True) -> dict[str, Any]:
+        import torch
+
+        torch.set_num_threads(self.spec.torch_threads)
         self.out.mkdir(parents=True, exist_ok=True)
         config_file = self.out / "config.json"
         if config_file.is_file():
