@@ -110,6 +110,17 @@ def _train(args: argparse.Namespace) -> int:
 
     if args.env not in ENV_IDS:
         raise ValueError(f"--env takes our ids ({', '.join(ENV_IDS)}), got {args.env!r}")
+    if args.algo == "waypoint":
+        from agents.waypoints import train_waypoints
+
+        if args.n_envs is not None or args.safety_filter or args.eval_freq is not None or args.steps is not None:
+            raise ValueError(
+                "--n-envs, --safety-filter, --eval-freq and --steps are for RL; waypoint reads n_scenes from its config"
+            )
+        print(
+            json.dumps(train_waypoints(args.env, args.seed, args.out, args.config, args.eval_episodes, not args.quiet), indent=2)
+        )
+        return 0
     if args.algo in IMITATION_RUNS:
         from agents.imitation import ImitationSpec, train_imitation
 
@@ -234,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
         "and checkpointing on the validation scenes; writes OUT/model.zip, OUT/best_model.zip, OUT/metrics.json, "
         "OUT/config.json and TensorBoard logs. Rerun the same command to resume after an interruption.",
     )
-    training.add_argument("--algo", required=True, choices=[*SB3_RUNS, *IMITATION_RUNS], help="what to train")
+    training.add_argument("--algo", required=True, choices=[*SB3_RUNS, *IMITATION_RUNS, "waypoint"], help="what to train")
     training.add_argument("--env", default="NewtonPF/PlanarReach-v1", help="one of our ids (default: NewtonPF/PlanarReach-v1)")
     training.add_argument("--seed", type=int, default=0, help="run seed: network and training scenes (default: 0)")
     training.add_argument("--steps", type=int, help="total env steps (default: the config's n_timesteps)")

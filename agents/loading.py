@@ -105,5 +105,11 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
     """
     algorithm, path = resolve_agent(spec)
     algorithm = algorithm or read_agent_card(spec).get("algorithm") or infer_algorithm(path)
+    if algorithm == "waypoint":
+        from agents.waypoints import load_waypoint_policy
+
+        if env is None:
+            raise ValueError("a waypoint agent acts through the Newton controller: load it with its env")
+        return algorithm, load_waypoint_policy(path, env)
     model = _algorithm_class(algorithm).load(path, env=env, device="cpu")
     return algorithm, model

@@ -1,0 +1,332 @@
+"""Learned waypoints: the lookahead's search amortised into one forward pass; Newton executes.
+
+The lookahead expert (:mod:`controllers.lookahead`) tries the direct route and
+then up to 16 random waypoints in its model, one model run of up to 300
+controller steps each, and takes the first that reaches the goal: a median of
+a few milliseconds per episode, but half a second in the scenes where it tries
+them all. :class:`LearnedWaypointPolicy` instead draws the same candidates,
+scores them all with a small network in one batched forward pass, and hands
+the best to the reactive Newton controller
+(:class:`~controllers.waypoint.WaypointController`), which executes it tick by
+tick, bounded and damped as the expert always is. It never runs the model.
+
+**The scorer** :math:`f_\\theta(s, c) \\in \\mathbb R` is an MLP on the scene
+:math:`s` (goal, start configuration and the padded obstacle set of
+:mod:`gym_newtonpf.obstacle_list`) and a candidate :math:`c` (a waypoint's
+position and a flag for the direct route, whose position is the goal's). It is
+trained by logistic regression on the lookahead's own model runs: for every
+training scene, the direct route and every candidate are run in the model
+(:func:`route_outcomes`) and labelled by whether they reach the goal without a
+collision. That is more than the lookahead's choice (the first success) and
+costs the same kind of model runs.
+
+**Candidates at run time** come from :func:`~controllers.lookahead.sample_waypoints`
+with :meth:`~gym_newtonpf.expert.ControllerPolicy.waypoint_rng`, so each scene
+gets its own, the same every time. The direct route is taken unless a waypoint
+scores higher.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm.auto import tqdm
+
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
+from agents.training import _write_json, library_versions, make_training_env, validation_record
+from agents.zoo_config import config_path, read_entry
+from controllers._validation import check_positive_int
+from controllers.controller import Controller
+from controllers.field import PotentialField
+from controllers.lookahead import sample_waypoints
+from controllers.planner import plan
+from controllers.waypoint import WaypointController
+from gym_newtonpf.expert import DEFAULT_GAINS, ControllerPolicy
+from gym_newtonpf.obstacle_list import encode_obstacles
+
+#: Candidate features: position x, y, z [m] and 1 for the direct route (0 for a waypoint).
+CANDIDATE_FEATURES = 4
+#: The waypoint counts as passed within this distance [m] (the lookahead's).
+SWITCH_RADIUS = 0.1
+
+
+def scene_features(field: PotentialField, q0: NDArray[np.float64], slots: int) -> NDArray[np.float32]:
+    """``(3 + n + 5 slots,)``: the goal [m], the start [rad] and the padded obstacle set."""
+    return np.concatenate([field.goal, q0, encode_obstacles(field.obstacles, slots).ravel()]).astype(np.float32)
+
+
+def candidate_features(field: PotentialField, waypoints: NDArray[np.float64]) -> NDArray[np.float32]:
+    """``(1 + k, 4)``: the direct route (at the goal, flagged) then each waypoint."""
+    direct = np.r_[field.goal, 1.0]
+    rows = np.hstack([waypoints, np.zeros((len(waypoints), 1))])
+    return np.vstack([direct, rows]).astype(np.float32)
+
+
+def make_route(policy: ControllerPolicy, field: PotentialField, waypoint: NDArray[np.float64] | None) -> Controller:
+    """The expert's controller on ``field``, by way of ``waypoint`` (``None``: direct), as the lookahead builds it."""
+    if waypoint is None:
+        return policy.make_controller(field)
+    return WaypointController(field, waypoint, policy.make_controller, SWITCH_RADIUS, max(1, policy.horizon // 2))
+
+
+def route_outcomes(policy: ControllerPolicy, field: PotentialField, q0: NDArray[np.float64], n_candidates: int) -> dict[str, Any]:
+    """Every candidate of one scene run in the model: features, and whether each reaches the goal safely."""
+    waypoints = sample_waypoints(field, n_candidates, policy.waypoint_rng(field))
+    reached = []
+    for waypoint in [None, *waypoints]:
+        result = plan(make_route(policy, field, waypoint), q0, tolerance=policy.tolerance, max_iterations=policy.horizon)
+        reached.append(bool(result.reached and not result.collided))
+    return {"candidates": candidate_features(field, waypoints), "reached": np.array(reached)}
+
+
+class Scorer:
+    """The MLP :math:`f_\\theta(s, c)` (module docstring), with its sizes, saved and loaded as one file."""
+
+    def __init__(self, scene_dim: int, hidden: Sequence[int] = (256, 256), seed: int = 0) -> None:
+        import torch
+
+        torch.manual_seed(seed)
+        layers: list[Any] = []
+        width = scene_dim + CANDIDATE_FEATURES
+        for size in hidden:
+            layers += [torch.nn.Linear(width, size), torch.nn.ReLU()]
+            width = size
+        layers.append(torch.nn.Linear(width, 1))
+        self.net = torch.nn.Sequential(*layers)
+        self.scene_dim, self.hidden = scene_dim, tuple(int(h) for h in hidden)
+
+    def logits(self, scenes: Any, candidates: Any) -> Any:
+        import torch
+
+        return self.net(torch.cat([scenes, candidates], dim=-1)).squeeze(-1)
+
+    def score(self, scene: NDArray[np.float32], candidates: NDArray[np.float32]) -> NDArray[np.float32]:
+        """``(k,)`` logits of ``candidates`` (``(k, 4)``) in ``scene``: one forward pass."""
+        import torch
+
+        with torch.no_grad():
+            scenes = torch.as_tensor(scene).expand(len(candidates), -1)
+            return self.logits(scenes, torch.as_tensor(candidates)).numpy()
+
+    def save(self, path: Path, extra: dict[str, Any]) -> None:
+        import torch
+
+        partial = path.with_name(path.name + ".partial")
+        torch.save({"state_dict": self.net.state_dict(), "scene_dim": self.scene_dim, "hidden": self.hidden, **extra}, partial)
+        partial.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> tuple[Scorer, dict[str, Any]]:
+        import torch
+
+        document = torch.load(path, weights_only=True)
+        scorer = cls(int(document["scene_dim"]), document["hidden"])
+        scorer.net.load_state_dict(document["state_dict"])
+        scorer.net.eval()
+        return scorer, document
+
+
+class LearnedWaypointPolicy(ControllerPolicy):
+    """The reactive Newton expert heading first for the waypoint the scorer picks (module docstring).
+
+    Args:
+        env: The env it acts in (single or vectorised), as for :class:`ControllerPolicy`.
+        scorer: The trained :class:`Scorer`.
+        n_candidates: Waypoints drawn per scene.
+        obstacle_slots: The padded set's size the scorer was trained with.
+        gains: The Newton controller's gains.
+        seed: Seeds the candidates with each scene's goal.
+    """
+
+    def __init__(
+        self, env: Any, scorer: Scorer, n_candidates: int, obstacle_slots: int, gains: str = DEFAULT_GAINS, seed: int = 0
+    ) -> None:
+        super().__init__(env, "newton", lookahead=check_positive_int("n_candidates", n_candidates), seed=seed, gains=gains)
+        self.scorer = scorer
+        self.obstacle_slots = check_positive_int("obstacle_slots", obstacle_slots)
+        #: Per environment, the waypoint of the current episode (``None``: direct).
+        self.chosen: list[NDArray[np.float64] | None] = []
+
+    def _plan(self, field: PotentialField, q: NDArray[np.float64], horizon: int) -> tuple[Controller, None]:
+        waypoints = sample_waypoints(field, self.lookahead, self.waypoint_rng(field))
+        scores = self.scorer.score(scene_features(field, q, self.obstacle_slots), candidate_features(field, waypoints))
+        best = int(np.argmax(scores))  # the first maximum: the direct route on a tie
+        waypoint = None if best == 0 else waypoints[best - 1]
+        self.chosen.append(waypoint)
+        return make_route(self, field, waypoint), None
+
+
+def load_waypoint_policy(path: Path, env: Any) -> LearnedWaypointPolicy:
+    """The policy saved at ``path`` by :func:`train_waypoints`, acting in ``env``."""
+    scorer, document = Scorer.load(path)
+    return LearnedWaypointPolicy(env, scorer, int(document["n_candidates"]), int(document["obstacle_slots"]), document["gains"])
+
+
+@dataclass(frozen=True)
+class WaypointConfig:
+    """One env's entry of ``agents/configs/waypoint.yml``.
+
+    Attributes:
+        n_scenes: Training scenes whose candidates are run in the model.
+        n_candidates: Waypoints per scene (the lookahead's 16).
+        obstacle_slots: Size of the padded obstacle set the scorer sees.
+        epochs: Passes over the outcomes.
+        batch_size: Candidates per gradient step.
+        learning_rate: Adam's step size.
+        hidden: The MLP's hidden widths.
+        gains: The Newton controller's gains.
+    """
+
+    n_scenes: int
+    n_candidates: int = 16
+    obstacle_slots: int = 16
+    epochs: int = 50
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    hidden: tuple[int, ...] = (256, 256)
+    gains: str = DEFAULT_GAINS
+
+    @classmethod
+    def from_entry(cls, entry: dict[str, Any]) -> WaypointConfig:
+        entry = {key: value for key, value in entry.items() if key != "policy"}
+        unknown = sorted(set(entry) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"waypoint config: unknown keys {unknown}; valid: {', '.join(sorted(cls.__dataclass_fields__))}")
+        if "n_scenes" not in entry:
+            raise ValueError("waypoint config: missing key n_scenes")
+        if "hidden" in entry:
+            entry["hidden"] = tuple(int(h) for h in entry["hidden"])
+        config = cls(**entry)
+        for name in ("n_scenes", "n_candidates", "obstacle_slots", "epochs", "batch_size"):
+            check_positive_int(name, getattr(config, name))
+        return config
+
+
+def _fit(scorer: Scorer, scenes: NDArray[np.float32], candidates: NDArray[np.float32], labels: NDArray[np.float32],
+         config: WaypointConfig, seed: int) -> float:  # fmt: skip
+    import torch
+
+    optimizer = torch.optim.Adam(scorer.net.parameters(), lr=config.learning_rate)
+    rng = np.random.default_rng(seed)
+    s, c, y = torch.as_tensor(scenes), torch.as_tensor(candidates), torch.as_tensor(labels)
+    loss_sum, batches = 0.0, 0
+    scorer.net.train()
+    for _ in range(config.epochs):
+        order = torch.as_tensor(rng.permutation(len(y)))
+        loss_sum, batches = 0.0, 0
+        for start in range(0, len(y), config.batch_size):
+            index = order[start : start + config.batch_size]
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(scorer.logits(s[index], c[index]), y[index])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            loss_sum, batches = loss_sum + loss.item(), batches + 1
+    scorer.net.eval()
+    return loss_sum / max(batches, 1)
+
+
+#: Scenes per saved chunk of outcomes: an interruption loses at most this many.
+CHUNK_SCENES = 50
+
+
+def train_waypoints(
+    env_id: str, seed: int, out: Path, config_file: Path | None = None, eval_episodes: int = 50, progress: bool = True
+) -> dict[str, Any]:
+    """Run every candidate of ``n_scenes`` training scenes in the model, fit the scorer, validate; resumable.
+
+    The outcomes are saved in chunks of :data:`CHUNK_SCENES` scenes under
+    ``out/outcomes``; a rerun keeps every finished chunk.
+    """
+    import torch
+
+    torch.set_num_threads(1)  # agents.training's module docstring says why
+    path = config_file if config_file is not None else config_path("waypoint")
+    entry = read_entry(path, env_id)
+    config = WaypointConfig.from_entry(entry)
+    out.mkdir(parents=True, exist_ok=True)
+    document = {"algo": "waypoint", "env_id": env_id, "seed": seed, "eval_episodes": eval_episodes, "hyperparams": entry}
+    if (out / "config.json").is_file():
+        saved = json.loads((out / "config.json").read_text())
+        different = [key for key in document if saved.get(key) != document[key]]
+        if different:
+            raise ValueError(
+                f"{out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
+            )
+    else:
+        _write_json(
+            out / "config.json", {**document, "config_file": str(path), "versions": library_versions(), "command": sys.argv}
+        )
+    env = make_training_env(env_id, {}, None, False)
+    policy = ControllerPolicy(env, "newton", lookahead=config.n_candidates, gains=config.gains, seed=seed)
+    scene_rng = np.random.default_rng([seed, 9])
+    scene_seeds = scene_rng.integers(*TRAINING_SEEDS, size=config.n_scenes)
+    outcomes = out / "outcomes"
+    outcomes.mkdir(exist_ok=True)
+    start = time.perf_counter()
+    bar = tqdm(total=config.n_scenes, desc=f"waypoint outcomes on {env_id}", unit="scene", disable=not progress)
+    try:
+        for first in range(0, config.n_scenes, CHUNK_SCENES):
+            chunk = outcomes / f"scenes_{first:06d}.npz"
+            seeds = scene_seeds[first : first + CHUNK_SCENES]
+            if chunk.is_file():
+                bar.update(len(seeds))
+                continue
+            scenes, candidates, reached = [], [], []
+            for scene_seed in seeds:
+                env.reset(seed=int(scene_seed))
+                base: Any = env.unwrapped
+                field = _expert_field(base.field, policy)
+                q0 = base.joint_angles
+                result = route_outcomes(policy, field, q0, config.n_candidates)
+                scenes.append(np.repeat(scene_features(field, q0, config.obstacle_slots)[None], len(result["reached"]), 0))
+                candidates.append(result["candidates"])
+                reached.append(result["reached"])
+                bar.update(1)
+            partial = chunk.with_name(chunk.name + ".partial.npz")
+            np.savez(
+                partial, scenes=np.concatenate(scenes), candidates=np.concatenate(candidates), reached=np.concatenate(reached)
+            )
+            partial.replace(chunk)
+    finally:
+        bar.close()
+    collect_s = time.perf_counter() - start
+    arrays = [np.load(p) for p in sorted(outcomes.glob("scenes_*.npz"))]
+    scenes_all = np.concatenate([a["scenes"] for a in arrays])
+    candidates_all = np.concatenate([a["candidates"] for a in arrays])
+    labels = np.concatenate([a["reached"] for a in arrays]).astype(np.float32)
+    scorer = Scorer(scenes_all.shape[1], config.hidden, seed)
+    loss = _fit(scorer, scenes_all, candidates_all, labels, config, seed)
+    extra = {"n_candidates": config.n_candidates, "obstacle_slots": config.obstacle_slots, "gains": config.gains}
+    scorer.save(out / "model.zip", extra)
+    from agents.loading import write_agent_card
+
+    write_agent_card(out, "waypoint", env_id, None)
+    eval_env = make_training_env(env_id, {}, None, False)
+    learned = LearnedWaypointPolicy(eval_env, scorer, config.n_candidates, config.obstacle_slots, config.gains, seed)
+    record = {
+        "scenes": int(config.n_scenes),
+        "candidates": len(labels),
+        "reachable_share": float(labels.mean()),
+        "train_loss": loss,
+        "wall_s": round(time.perf_counter() - start, 1),
+        "outcomes_s_this_run": round(collect_s, 1),
+        **validation_record(eval_env, learned, eval_episodes),
+    }
+    eval_env.close()
+    env.close()
+    _write_json(out / "metrics.json", [record])
+    return {"out": str(out), "model": str(out / "model.zip"), "final": record, "best": record, "validation_seed": VALIDATION_SEED}
+
+
+def _expert_field(field: PotentialField, policy: ControllerPolicy) -> PotentialField:
+    import dataclasses
+
+    return field if field.params == policy.potential_params else dataclasses.replace(field, params=policy.potential_params)
