@@ -11,7 +11,9 @@ Measures, each as the median over ``--repeats``:
   process per env). SAC's figure counts its gradient steps, one per env step by
   default, which dominate it; PPO's includes its epochs over each rollout;
 * expert labels per second: the reactive Newton expert's action for states
-  visited in one scene, one :meth:`ControllerPolicy.predict` per state;
+  visited in 20 scenes, one :meth:`ControllerPolicy.predict` per state, and all
+  of them in one batched :func:`~gym_newtonpf.expert.reactive_labels` call on 1
+  and 2 threads;
 * decision time per action, batch 1, on the CPU: a PPO policy's forward pass, the
   reactive expert, and the lookahead expert, over every action and over the first
   action of each episode, where the lookahead plans (most episodes need no
@@ -20,7 +22,7 @@ Measures, each as the median over ``--repeats``:
 Nothing is pinned: the 2-environment figures use both cores. The JSON form is::
 
     {"train_steps_per_s": {"ppo": {"1": float, "2": float}, "sac": {"1": float, "2": float}},
-     "expert_labels_per_s": float,
+     "expert_labels_per_s": {"predict": float, "batched_1": float, "batched_2": float},
      "decision_time_us": {"ppo": {"median", "p95"}, "reactive": {...}, "lookahead": {...}},
      "first_decision_time_us": {...},  # the first action of each episode: the lookahead plans there
      "machine": {...}}
@@ -43,7 +45,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import gym_newtonpf  # noqa: F401  (registers the ids)
-from gym_newtonpf.expert import ControllerPolicy
+from gym_newtonpf.expert import ControllerPolicy, reactive_labels
 
 ENV_ID = "NewtonPF/PlanarReach-v1"
 
@@ -65,25 +67,44 @@ def train_rate(algorithm: str, n_envs: int, steps: int, seed: int) -> float:
     return (model.num_timesteps - before) / elapsed
 
 
-def label_rate(count: int, seed: int) -> float:
-    """Reactive expert labels per second on ``count`` states of one scene, visited by seeded random actions."""
+def label_rates(count: int, seed: int) -> dict[str, float]:
+    """Reactive expert labels per second for ``count`` states of 20 scenes, visited by seeded noisy actions.
+
+    ``predict``: one :meth:`ControllerPolicy.predict` per state, as in the env; ``batched_1``
+    and ``batched_2``: one :func:`~gym_newtonpf.expert.reactive_labels` call for all of them,
+    on 1 and 2 threads.
+    """
     env = gym.make(ENV_ID)
     env.action_space.seed(seed)
-    observation, _ = env.reset(seed=seed)
-    states = []
-    for step in range(count):
-        states.append(observation)
-        observation, _, terminated, truncated, _ = env.step(0.3 * env.action_space.sample())
-        if terminated or truncated or step % 30 == 29:
-            observation, _ = env.reset(seed=seed)  # the same scene again, from the start
+    fields, observations = [], []
+    per_scene = max(1, count // 20)
+    for scene in range(20):
+        observation, _ = env.reset(seed=seed * 100 + scene)
+        for step in range(per_scene):
+            fields.append(env.unwrapped.field)
+            observations.append(observation)
+            observation, _, terminated, truncated, _ = env.step(0.3 * env.action_space.sample())
+            if terminated or truncated or step % 30 == 29:
+                observation, _ = env.reset(seed=seed * 100 + scene)  # the same scene again, from the start
     policy = ControllerPolicy(env, "newton", lookahead=0)
-    policy.predict(states[0])  # warm up
-    start = time.perf_counter()
-    for state in states:
-        policy.predict(state)
-    elapsed = time.perf_counter() - start
+    states = np.array([o["observation"][:15] for o in observations], dtype=np.float64)
+    max_step = env.unwrapped.max_joint_step
+    reactive_labels(fields[:2], states[:2], max_step)  # warm up: kernels
+    rates = {}
+    elapsed = 0.0
+    for scene in range(20):
+        env.reset(seed=seed * 100 + scene)  # the policy reads this scene; the reset is not timed
+        start = time.perf_counter()
+        for observation in observations[scene * per_scene : (scene + 1) * per_scene]:
+            policy.predict(observation)
+        elapsed += time.perf_counter() - start
+    rates["predict"] = len(states) / elapsed
+    for threads in (1, 2):
+        start = time.perf_counter()
+        reactive_labels(fields, states, max_step, threads=threads)
+        rates[f"batched_{threads}"] = len(states) / (time.perf_counter() - start)
     env.close()
-    return count / elapsed
+    return rates
 
 
 def decision_times(policy_kind: str, episodes: int, seed: int) -> tuple[list[float], list[float]]:
@@ -119,19 +140,20 @@ def main() -> None:
     parser.add_argument("--json", type=Path, required=True, help="where to write the figures")
     parser.add_argument("--ppo-steps", type=int, default=8192, help="timed PPO env steps per repeat (default: 8192)")
     parser.add_argument("--sac-steps", type=int, default=600, help="timed SAC env steps per repeat (default: 600)")
-    parser.add_argument("--labels", type=int, default=2000, help="states to label per repeat (default: 2000)")
+    parser.add_argument("--labels", type=int, default=20000, help="states to label per repeat (default: 20000)")
     parser.add_argument("--episodes", type=int, default=40, help="episodes per decision-time measurement (default: 40)")
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     rates: dict[str, dict[str, list[float]]] = {"ppo": {"1": [], "2": []}, "sac": {"1": [], "2": []}}
-    labels = []
+    labels: list[dict[str, float]] = []
     for repeat in range(args.repeats):
         for algorithm, steps in (("ppo", args.ppo_steps), ("sac", args.sac_steps)):
             for n_envs in (1, 2):
                 rates[algorithm][str(n_envs)].append(train_rate(algorithm, n_envs, steps, seed=repeat))
-        labels.append(label_rate(args.labels, seed=repeat))
+        labels.append(label_rates(args.labels, seed=repeat))
         summary = {a: {n: round(r[-1]) for n, r in by.items()} for a, by in rates.items()}
-        print(f"repeat {repeat}: train steps/s {summary}, labels/s {labels[-1]:.0f}", flush=True)
+        label_summary = {kind: round(rate) for kind, rate in labels[-1].items()}
+        print(f"repeat {repeat}: train steps/s {summary}, labels/s {label_summary}", flush=True)
     times = {kind: decision_times(kind, args.episodes, seed=0) for kind in ("ppo", "reactive", "lookahead")}
 
     def spread(values: list[float]) -> dict[str, float]:
@@ -139,7 +161,7 @@ def main() -> None:
 
     document = {
         "train_steps_per_s": {a: {n: statistics.median(r) for n, r in by.items()} for a, by in rates.items()},
-        "expert_labels_per_s": statistics.median(labels),
+        "expert_labels_per_s": {kind: statistics.median(r[kind] for r in labels) for kind in labels[0]},
         "decision_time_us": {kind: spread(every) for kind, (every, _) in times.items()},
         "first_decision_time_us": {kind: spread(firsts) for kind, (_, firsts) in times.items()},
         "machine": machine(pinned_cpus=None),

@@ -161,3 +161,27 @@ def test_a_killed_run_resumes_and_loses_nothing_it_had_finished(tmp_path: Path) 
     assert json.loads(state.read_text())["restarts"] == 1
     _, model = load_agent(str(out / "model.zip"))
     assert model.num_timesteps == 1200
+
+
+ZOO_RUNS = [(algo, SB3_RUNS[algo][0], SB3_RUNS[algo][1]) for algo in SB3_RUNS]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("algo", "algorithm", "config"), ZOO_RUNS)
+def test_the_zoo_trainer_runs_on_every_shipped_rl_config(tmp_path: Path, algo: str, algorithm: str, config: str) -> None:
+    env_id = "NewtonPF/PlanarReachSparse-v1" if algo.endswith("_her") else "NewtonPF/PlanarReach-v1"
+    # Tiny: a few hundred steps, learning from the 100th (off-policy) or in rollouts of 64 (PPO).
+    params = ["n_steps:64", "batch_size:32"] if algorithm == "ppo" else ["learning_starts:100", "batch_size:32"]
+    command = [sys.executable, "-m", "rl_zoo3.train", "--algo", algorithm, "--env", env_id, "--gym-packages", "gym_newtonpf"]
+    command += ["-conf", str(CONFIG_DIR / f"{config}.yml"), "-n", "300", "--eval-freq", "-1", "-f", str(tmp_path)]
+    command += ["--seed", "0", "-params", *params]
+    finished = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert finished.returncode == 0, finished.stderr[-2000:]
+    saved = list(tmp_path.rglob(f"{env_id.replace('/', '-')}.zip"))
+    assert len(saved) == 1
+    from agents.evaluation import make_env
+
+    env = make_env(env_id)
+    name, model = load_agent(str(saved[0]), env)  # HER models load only with their env
+    assert name == algorithm and model.num_timesteps >= 300
+    env.close()
