@@ -124,8 +124,8 @@ def _train(args: argparse.Namespace) -> int:
     if args.algo in IMITATION_RUNS:
         from agents.imitation import ImitationSpec, train_imitation
 
-        if args.n_envs is not None or args.safety_filter or args.eval_freq is not None:
-            raise ValueError(f"--n-envs, --safety-filter and --eval-freq are for RL; {args.algo} validates after every round")
+        if args.n_envs is not None or args.safety_filter or args.eval_freq is not None or args.init is not None:
+            raise ValueError(f"--n-envs, --safety-filter, --eval-freq and --init are for RL; {args.algo} validates every round")
         imitation = ImitationSpec(
             args.algo, args.env, args.seed, args.out, args.steps, args.config, args.eval_episodes, args.torch_threads
         )
@@ -145,6 +145,7 @@ def _train(args: argparse.Namespace) -> int:
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
         torch_threads=args.torch_threads,
+        init=args.init,
     )
     result = train(spec, progress=not args.quiet)
     print(json.dumps(result, indent=2))
@@ -255,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--safety-filter", action="store_true", help="train and validate behind the expert's damper")
     training.add_argument("--eval-freq", type=int, help="env steps between validations (default: a twentieth of the run)")
     training.add_argument("--eval-episodes", type=int, default=50, help="validation episodes each time (default: 50)")
+    training.add_argument("--init", type=Path, help="ppo_from_dagger: the DAgger run's model.zip to start from")
     training.add_argument(
         "--torch-threads", type=int, default=1, help="threads torch may use (default: 1; more oversubscribe a shared machine)"
     )

@@ -82,6 +82,7 @@ class ImitationConfig:
         policy_kwargs: SB3 ``policy_kwargs`` of the PPO ``MultiInputPolicy`` (a zoo-style string or a dict).
         expert_lookahead: The labelling expert's waypoints (0: reactive).
         expert_gains: The labelling expert's gains (``"margin"`` or ``"paper"``).
+        env_kwargs: ``gym.make`` keyword arguments (e.g. ``{"obstacle_slots": 16}``).
     """
 
     n_timesteps: int
@@ -93,6 +94,7 @@ class ImitationConfig:
     policy_kwargs: Any = "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-2.0)"
     expert_lookahead: int = DEFAULT_LOOKAHEAD
     expert_gains: str = DEFAULT_GAINS
+    env_kwargs: Any = None
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
@@ -245,6 +247,18 @@ def fit(
     return loss_sum / max(batches, 1)
 
 
+def set_input_statistics(model: Any, observations: dict[str, NDArray[np.float32]]) -> None:
+    """Fix the policy's input standardisation from the first round's data, if it has one (:mod:`agents.features`)."""
+    from agents.features import StandardizedExtractor
+
+    policy = model.policy
+    for extractor in {
+        id(e): e for e in (policy.features_extractor, policy.pi_features_extractor, policy.vf_features_extractor)
+    }.values():
+        if isinstance(extractor, StandardizedExtractor):
+            extractor.set_statistics(observations)
+
+
 def action_rmse(model: Any, observations: dict[str, NDArray[np.float32]], actions: NDArray[np.float32]) -> float:
     """Root-mean-square difference between the learner's acted (clipped) action and ``actions``."""
     predicted, _ = model.predict(observations, deterministic=True)
@@ -343,8 +357,9 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
     else:
         _write_json(out / "config.json", {**document, "versions": library_versions(), "command": sys.argv})
 
-    env = make_training_env(spec.env_id, {}, None, False)
-    eval_env = make_training_env(spec.env_id, {}, None, False)
+    env_kwargs = dict(config.env_kwargs or {})
+    env = make_training_env(spec.env_id, env_kwargs, None, False)
+    eval_env = make_training_env(spec.env_id, env_kwargs, None, False)
     labeller = ControllerPolicy(env, "newton", lookahead=config.expert_lookahead, gains=config.expert_gains, replan=False)
     seeds = _training_seeds(spec.seed)
     torch.manual_seed(spec.seed)
@@ -398,6 +413,8 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             heldout_episodes = max(1, round(HELDOUT_SHARE * state["demo_episodes"]))
             heldout = np.array(dataset.episode_ids) < heldout_episodes
             train_obs, train_actions = dataset.arrays(~heldout)
+            if state["rounds"] == 0:
+                set_input_statistics(model, train_obs)
             loss = fit(model, optimizer, train_obs, train_actions, config.epochs, config.batch_size, spec.seed + state["rounds"])
             held_obs, held_actions = dataset.arrays(heldout)
             record = {

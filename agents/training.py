@@ -66,7 +66,10 @@ SB3_RUNS = {
     "td3_her": ("td3", "td3_her"),
     "residual_ppo": ("ppo", "residual_ppo"),
     "residual_sac": ("sac", "residual_sac"),
+    "ppo_from_dagger": ("ppo", "ppo_from_dagger"),
 }
+#: Runs that start from another run's policy (``init``), e.g. PPO fine-tuning the DAgger learner.
+INIT_RUNS = ("ppo_from_dagger",)
 #: Largest run seed whose training scenes stay inside ``TRAINING_SEEDS``.
 MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
 #: Restarts a run may have before its env seeds would reach the next run seed's.
@@ -103,6 +106,8 @@ class RunSpec:
         eval_freq: Env steps between validations and checkpoints; a twentieth of the run if ``None``.
         eval_episodes: Validation episodes per evaluation.
         torch_threads: Threads torch may use (module docstring).
+        init: A PPO zip whose policy weights the run starts from (:data:`INIT_RUNS`); the
+            config's ``policy_kwargs`` must build the same network.
     """
 
     algo: str
@@ -116,11 +121,16 @@ class RunSpec:
     eval_freq: int | None = None
     eval_episodes: int = 50
     torch_threads: int = 1
+    init: Path | None = None
 
     def __post_init__(self) -> None:
         check_positive_int("torch_threads", self.torch_threads)
         if self.algo not in SB3_RUNS:
             raise ValueError(f"algo must be one of {', '.join(SB3_RUNS)}, got {self.algo!r}")
+        if (self.algo in INIT_RUNS) != (self.init is not None):
+            raise ValueError(f"init (a policy to start from) goes with {', '.join(INIT_RUNS)} and only then, got {self.init!r}")
+        if self.init is not None and not Path(self.init).is_file():
+            raise ValueError(f"init {str(self.init)!r} is not a file")
         check_positive_int("seed", self.seed, minimum=0)
         if self.seed > MAX_SEED:
             raise ValueError(f"seed must be in [0, {MAX_SEED}] (its scenes must stay in the training seeds), got {self.seed}")
@@ -151,6 +161,7 @@ def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
         "validation_seed": VALIDATION_SEED,
         "config_file": str(path),
         "hyperparams": entry,
+        "init": None if spec.init is None else str(spec.init),
     }
     return hyper, document
 
@@ -233,7 +244,7 @@ class Run:
     # --- the folder -------------------------------------------------------------------------
     def _check_config(self) -> None:
         saved = json.loads((self.out / "config.json").read_text())
-        keys = ("algo", "env_id", "seed", "steps", "n_envs", "safety_filter", "eval_freq", "eval_episodes", "hyperparams")
+        keys = ("algo", "env_id", "seed", "steps", "n_envs", "safety_filter", "eval_freq", "eval_episodes", "hyperparams", "init")
         different = [key for key in keys if json.loads(json.dumps(self.document[key], default=str)) != saved.get(key)]
         if different:
             raise ValueError(
@@ -315,9 +326,18 @@ class Run:
             kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), float(noise_std) * np.ones(n_actions))
         policy = kwargs.pop("policy")
         algorithm = _algorithm_class(self.document["algorithm"])
-        return algorithm(
+        model = algorithm(
             policy, env, seed=self.spec.seed, device="cpu", tensorboard_log=str(self.out / "tensorboard"), verbose=0, **kwargs
         )
+        if self.spec.init is not None:
+            start = algorithm.load(self.spec.init, device="cpu")
+            try:
+                model.policy.load_state_dict(start.policy.state_dict())
+            except RuntimeError as error:
+                raise ValueError(
+                    f"init {str(self.spec.init)!r} has another network than the config's policy_kwargs build ({error})"
+                ) from error
+        return model
 
     def _resume(self, env: Any) -> Any:
         algorithm = _algorithm_class(self.document["algorithm"])

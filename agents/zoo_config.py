@@ -87,7 +87,16 @@ def _evaluate(key: str, expression: str) -> Any:
     import torch.nn as nn
     from stable_baselines3 import HerReplayBuffer
 
-    names = {"dict": dict, "list": list, "tuple": tuple, "nn": nn, "HerReplayBuffer": HerReplayBuffer}
+    from agents.features import StandardizedExtractor
+
+    names = {
+        "dict": dict,
+        "list": list,
+        "tuple": tuple,
+        "nn": nn,
+        "HerReplayBuffer": HerReplayBuffer,
+        "StandardizedExtractor": StandardizedExtractor,
+    }
     try:
         return eval(expression, {"__builtins__": {}}, names)
     except Exception as error:

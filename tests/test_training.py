@@ -16,7 +16,7 @@ import yaml
 from agents.cli import main
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
-from agents.training import SB3_RUNS, RunSpec, resolve_run, train
+from agents.training import INIT_RUNS, SB3_RUNS, RunSpec, resolve_run, train
 from agents.zoo_config import CONFIG_DIR, read_entry, resolve
 from gym_newtonpf import ENV_IDS
 
@@ -49,13 +49,28 @@ def tiny_config(tmp_path: Path, algo: str, env_id: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("name", sorted(path.stem for path in CONFIG_DIR.glob("*.yml")))
-def test_every_shipped_config_resolves_for_every_random_id(name: str) -> None:
-    for env_id in RANDOM_IDS:
-        hyper = resolve(read_entry(CONFIG_DIR / f"{name}.yml", env_id))
-        assert hyper.model_kwargs["policy"] == "MultiInputPolicy"  # the observation is a Dict
-        assert hyper.n_timesteps > 0 and hyper.n_envs >= 1
-    assert set(SB3_RUNS[algo][1] for algo in SB3_RUNS) <= {path.stem for path in CONFIG_DIR.glob("*.yml")}
+DENSE_RANDOM_IDS = [env_id for env_id in RANDOM_IDS if "Sparse" not in env_id]
+
+
+def test_every_shipped_config_resolves_and_covers_the_random_levels() -> None:
+    from agents.imitation import ImitationConfig
+    from agents.waypoints import WaypointConfig
+
+    names = {path.stem for path in CONFIG_DIR.glob("*.yml")}
+    assert {SB3_RUNS[algo][1] for algo in SB3_RUNS} | {"bc", "dagger", "waypoint"} == names
+    for name in sorted(names):
+        document = yaml.safe_load((CONFIG_DIR / f"{name}.yml").read_text())
+        assert set(DENSE_RANDOM_IDS) <= set(document), name
+        for env_id in document:
+            entry = read_entry(CONFIG_DIR / f"{name}.yml", env_id)
+            if name in ("bc", "dagger"):
+                assert ImitationConfig.from_entry(entry, name).n_timesteps > 0
+            elif name == "waypoint":
+                assert WaypointConfig.from_entry(entry).n_scenes > 0
+            else:
+                hyper = resolve(entry)
+                assert hyper.model_kwargs["policy"] == "MultiInputPolicy"  # the observation is a Dict
+                assert hyper.n_timesteps > 0 and hyper.n_envs >= 1
 
 
 def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path) -> None:
@@ -79,7 +94,7 @@ def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path) 
     assert schedule["learning_rate"](1.0) == pytest.approx(1e-3) and schedule["learning_rate"](0.5) == pytest.approx(5e-4)
 
 
-@pytest.mark.parametrize("algo", list(SB3_RUNS))
+@pytest.mark.parametrize("algo", [algo for algo in SB3_RUNS if algo not in INIT_RUNS])
 def test_smoke_every_sb3_algorithm_trains_saves_loads_and_predicts(tmp_path: Path, algo: str) -> None:
     env_id = "NewtonPF/PlanarReachSparse-v1" if algo.endswith("_her") else "NewtonPF/PlanarReachEasy-v1"
     out = tmp_path / "run"
@@ -185,3 +200,49 @@ def test_the_zoo_trainer_runs_on_every_shipped_rl_config(tmp_path: Path, algo: s
     name, model = load_agent(str(saved[0]), env)  # HER models load only with their env
     assert name == algorithm and model.num_timesteps >= 300
     env.close()
+
+
+def test_smoke_ppo_from_dagger_starts_from_the_imitation_weights(tmp_path: Path) -> None:
+    from agents.imitation import ImitationSpec, train_imitation
+    from agents.training import Run
+
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    net = "dict(net_arch=dict(pi=[32, 32], vf=[32]), log_std_init=-2.0)"
+    imitation = tmp_path / "dagger.yml"
+    imitation.write_text(
+        yaml.safe_dump(
+            {
+                env_id: {
+                    "n_timesteps": 400,
+                    "demo_timesteps": 200,
+                    "round_timesteps": 200,
+                    "epochs": 1,
+                    "policy_kwargs": net,
+                    "expert_lookahead": 0,
+                }
+            }
+        )
+    )
+    train_imitation(ImitationSpec("dagger", env_id, 0, tmp_path / "dagger", config=imitation, eval_episodes=1), progress=False)
+    init = tmp_path / "dagger" / "model.zip"
+    config = tmp_path / "ppo_from_dagger.yml"
+    config.write_text(yaml.safe_dump({env_id: {**TINY["ppo"], "policy_kwargs": net}}))
+    spec = RunSpec("ppo_from_dagger", env_id, 0, tmp_path / "ppo", config=config, init=init, eval_freq=128, eval_episodes=1)
+    from agents.evaluation import make_env
+
+    env = make_env(env_id)
+    observation, _ = env.reset(seed=VALIDATION_SEED)
+    _, start = load_agent(str(init), env)
+    model = Run(spec)._new_model(env)
+    np.testing.assert_array_equal(
+        model.predict(observation, deterministic=True)[0], start.predict(observation, deterministic=True)[0]
+    )
+    env.close()
+    result = train(spec, progress=False)
+    assert result["final"]["timesteps"] == 256
+    with pytest.raises(ValueError, match=r"init .* goes with ppo_from_dagger and only then"):
+        RunSpec("ppo_from_dagger", env_id, 0, tmp_path / "x", config=config)
+    other = tmp_path / "other.yml"
+    other.write_text(yaml.safe_dump({env_id: {**TINY["ppo"], "policy_kwargs": "dict(net_arch=[16])"}}))
+    with pytest.raises(ValueError, match="has another network than the config's policy_kwargs build"):
+        train(RunSpec("ppo_from_dagger", env_id, 0, tmp_path / "y", config=other, init=init, eval_freq=128), progress=False)
