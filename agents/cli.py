@@ -5,7 +5,8 @@ Subcommands:
 * ``reproduce``: the paper's Test 1 and Test 2 (``agents.reproduction``);
 * ``eval``: score controllers on an environment (``agents.evaluation``);
 * ``expert-sweep``: the Newton expert's success against clearance over its gains (``agents.expert_sweep``);
-* ``train``: train an agent, resumably (``agents.training``).
+* ``train``: train an agent, resumably (``agents.training``);
+* ``package``: ship a trained agent with its model card (``agents.pretrained``).
 
 A later issue adds ``compare``.
 
@@ -152,6 +153,14 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _package(args: argparse.Namespace) -> int:
+    from agents.pretrained import package_agent
+
+    folder = package_agent(args.run, args.name, args.eval, args.model)
+    print(f"packaged {folder}: newtonpf eval --agent pretrained:{args.name}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``newtonpf``."""
     parser = _Parser(prog="newtonpf", description="Newton potential-field control: experiments and benchmarks.")
@@ -262,6 +271,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     training.add_argument("--quiet", action="store_true", help="no progress bar")
     training.set_defaults(handler=_train)
+
+    package = commands.add_parser(
+        "package",
+        help="ship a trained agent under agents/pretrained/NAME with its model card",
+        description="Copy a run's model and agent card into agents/pretrained/NAME and write card.json and MODEL_CARD.md "
+        "from its config and a test-seed evaluation (newtonpf eval --agent ... --json EVAL).",
+    )
+    package.add_argument("--run", type=Path, required=True, help="the run's folder (newtonpf train --out)")
+    package.add_argument("--name", required=True, help="the name for pretrained:NAME")
+    package.add_argument("--eval", type=Path, required=True, help="the agent's newtonpf eval JSON on the test seeds")
+    package.add_argument("--model", default="best_model.zip", help="which zip of the run (default: best_model.zip)")
+    package.set_defaults(handler=_package)
     return parser
 
 

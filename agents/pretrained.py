@@ -1,0 +1,133 @@
+"""Shipping a trained agent: its zip, its agent card and a model card, under ``agents/pretrained/NAME/``.
+
+``newtonpf package --run DIR --name NAME --eval EVAL.json`` copies a run's model
+(``best_model.zip`` by default) and ``agent.json`` and writes
+
+* ``card.json``: the run's command, seed, steps and wall time, the library versions,
+  the test-seed figures of ``EVAL.json`` (``newtonpf eval --agent DIR/best_model.zip
+  --json EVAL.json``), and the success rate on the first :data:`CHECK_EPISODES` of
+  those test scenes, which the slow test ``tests/test_pretrained.py`` checks the
+  shipped agent still reaches;
+* ``MODEL_CARD.md``: the same for people.
+
+``newtonpf eval --agent pretrained:NAME`` then loads it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from agents.evaluation import format_rate
+from agents.loading import AGENT_CARD, PRETRAINED_DIR
+
+#: Test episodes whose success a shipped agent must still reach (its card records the rate).
+CHECK_EPISODES = 40
+#: Largest size of a shipped model [bytes]: the repository keeps no file over 5 MB.
+MAX_MODEL_BYTES = 5 * 1024 * 1024
+
+
+def _run_wall_time(run: Path) -> float | None:
+    state = run / "checkpoint" / "state.json"
+    if state.is_file():
+        return float(json.loads(state.read_text())["wall_s"])
+    metrics = run / "metrics.json"
+    if metrics.is_file():
+        records = json.loads(metrics.read_text())
+        return float(records[-1]["wall_s"]) if records else None
+    return None
+
+
+def package_agent(
+    run: Path, name: str, evaluation: Path, model: str = "best_model.zip", destination: Path = PRETRAINED_DIR
+) -> Path:
+    """Copy the run's ``model`` into ``destination/name`` with its agent card and model cards; the folder.
+
+    Raises:
+        ValueError: If the run lacks the model, its config or agent card, the evaluation is not
+            of this agent, or the model exceeds :data:`MAX_MODEL_BYTES`.
+    """
+    config_file, card_file, model_file = run / "config.json", run / AGENT_CARD, run / model
+    for path in (config_file, card_file, model_file, evaluation):
+        if not path.is_file():
+            raise ValueError(f"{path} is missing")
+    if model_file.stat().st_size > MAX_MODEL_BYTES:
+        raise ValueError(f"{model_file} is {model_file.stat().st_size / 2**20:.1f} MB, over the 5 MB a shipped agent may take")
+    config = json.loads(config_file.read_text())
+    summary: dict[str, Any] = json.loads(evaluation.read_text())
+    if not str(summary.get("controller", "")).startswith("agent:") or summary.get("env_id") != config["env_id"]:
+        raise ValueError(f"{evaluation} is not an evaluation of an agent on {config['env_id']}")
+    episodes = summary["per_episode"][:CHECK_EPISODES]
+    folder = destination / name
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(model_file, folder / "model.zip")
+    shutil.copyfile(card_file, folder / AGENT_CARD)
+    card = {
+        "name": name,
+        "algo": config["algo"],
+        "env_id": config["env_id"],
+        "seed": config["seed"],
+        "command": " ".join(["newtonpf", *config.get("command", [])[1:]]) if config.get("command") else None,
+        "steps": config.get("steps"),
+        "wall_s": _run_wall_time(run),
+        "safety_filter": bool(summary.get("safety_filter", False)),
+        "versions": config.get("versions"),
+        "test": {
+            "seed": summary["seed"],
+            "episodes": summary["episodes"],
+            "success_rate": summary["success_rate"],
+            "success_ci95": summary["success_ci95"],
+            "collision_rate": summary["collision_rate"],
+            "collision_ci95": summary["collision_ci95"],
+            "min_clearance_p10": summary["min_clearance"]["p10"],
+            "mean_steps": summary["mean_steps"],
+            "step_time_us": summary["step_time_us"],
+        },
+        "check": {
+            "episodes": len(episodes),
+            "seed": summary["seed"],
+            "success_rate": sum(bool(e["success"]) for e in episodes) / len(episodes),
+        },
+    }
+    (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
+    (folder / "MODEL_CARD.md").write_text(model_card_markdown(card))
+    return folder
+
+
+def model_card_markdown(card: dict[str, Any]) -> str:
+    """The model card of ``card`` (``card.json``'s document) for people."""
+    test = card["test"]
+    clearance = test["min_clearance_p10"]
+    wall = card["wall_s"]
+    lines = [
+        f"# {card['name']}",
+        "",
+        f"`{card['algo']}` on `{card['env_id']}`, seed {card['seed']}.",
+        "",
+        "## Retrain",
+        "",
+        "```bash",
+        str(card["command"]),
+        "```",
+        "",
+        f"{card['steps']:,} env steps; {wall / 60:.0f} min of wall time on the 2-core CI machine." if wall else "",
+        "",
+        "## Test figures",
+        "",
+        f"`newtonpf eval --env {card['env_id']} --agent pretrained:{card['name']} --episodes {test['episodes']}` "
+        f"(test seeds from {test['seed']:,}; safety filter {'on' if card['safety_filter'] else 'off'}):",
+        "",
+        "| success | collisions | p10 episode-min clearance | mean steps | decision time per action (median / p95) |",
+        "|---|---|---|---|---|",
+        f"| {format_rate(test['success_rate'], test['success_ci95'])} "
+        f"| {format_rate(test['collision_rate'], test['collision_ci95'])} "
+        f"| {'-' if clearance is None else f'{1000 * clearance:.1f} mm'} | {test['mean_steps']:.0f} "
+        f"| {test['step_time_us']['median']:.0f} / {test['step_time_us']['p95']:.0f} us |",
+        "",
+        f"On the first {card['check']['episodes']} of those scenes it succeeds in {100 * card['check']['success_rate']:.1f} %; "
+        "`tests/test_pretrained.py` checks that it still does.",
+        "",
+    ]
+    return "\n".join(lines)

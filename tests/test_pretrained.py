@@ -1,0 +1,57 @@
+"""Shipped agents: packaging with a model card, ``pretrained:NAME``, and each shipped agent's check figure."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+import agents.loading
+from agents.evaluation import evaluate
+from agents.loading import load_agent, pretrained_names
+from agents.pretrained import CHECK_EPISODES, MAX_MODEL_BYTES, package_agent
+from agents.seeds import TEST_SEED
+from agents.training import RunSpec, train
+
+
+def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    config = tmp_path / "ppo.yml"
+    entry = {"policy": "MultiInputPolicy", "n_timesteps": 128, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    config.write_text(yaml.safe_dump({env_id: {**entry, "policy_kwargs": "dict(net_arch=[16])"}}))
+    run = tmp_path / "run"
+    train(RunSpec("ppo", env_id, 0, run, config=config, eval_freq=128, eval_episodes=1), progress=False)
+    summary = evaluate(env_id, "agent", 3, TEST_SEED, agent=str(run / "best_model.zip"), progress=False)
+    (tmp_path / "eval.json").write_text(json.dumps(summary))
+    monkeypatch.setattr(agents.loading, "PRETRAINED_DIR", tmp_path / "pretrained")
+    folder = package_agent(run, "tiny", tmp_path / "eval.json", destination=tmp_path / "pretrained")
+    assert pretrained_names() == ["tiny"]
+    card = json.loads((folder / "card.json").read_text())
+    assert card["algo"] == "ppo" and card["seed"] == 0 and card["test"]["episodes"] == 3
+    assert card["check"]["episodes"] == 3 and card["test"]["success_rate"] == summary["success_rate"]
+    assert "## Retrain" in (folder / "MODEL_CARD.md").read_text()
+    name, _ = load_agent("pretrained:tiny")
+    assert name == "ppo"
+    with pytest.raises(ValueError, match="no pretrained agent 'huge'; shipped: tiny"):
+        load_agent("pretrained:huge")
+    (tmp_path / "other.json").write_text(json.dumps({**summary, "env_id": "NewtonPF/PlanarReach-v1"}))
+    with pytest.raises(ValueError, match="is not an evaluation of an agent on NewtonPF/PlanarReachEasy-v1"):
+        package_agent(run, "tiny", tmp_path / "other.json", destination=tmp_path / "pretrained")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", pretrained_names())
+def test_every_shipped_agent_loads_and_reaches_its_cards_success(name: str) -> None:
+    folder = agents.loading.PRETRAINED_DIR / name
+    card = json.loads((folder / "card.json").read_text())
+    assert (folder / "model.zip").stat().st_size <= MAX_MODEL_BYTES and (folder / "MODEL_CARD.md").is_file()
+    check = card["check"]
+    assert check["episodes"] == CHECK_EPISODES
+    summary = evaluate(
+        card["env_id"], "agent", check["episodes"], check["seed"], agent=f"pretrained:{name}",
+        safety_filter=card["safety_filter"], progress=False,
+    )  # fmt: skip
+    # The evaluation is deterministic; the tolerance, two episodes of forty, absorbs float differences between machines.
+    assert abs(summary["success_rate"] - check["success_rate"]) <= 2 / check["episodes"]
