@@ -1,0 +1,83 @@
+"""Learned waypoints: the model-run labels agree with the lookahead, and a tiny run trains, loads and acts."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+import gym_newtonpf  # noqa: F401  (registers the ids)
+from agents.evaluation import evaluate
+from agents.loading import load_agent
+from agents.seeds import TEST_SEED
+from agents.waypoints import LearnedWaypointPolicy, Scorer, WaypointConfig, route_outcomes, scene_features, train_waypoints
+from controllers.lookahead import choose_route
+from gym_newtonpf.expert import ControllerPolicy
+
+
+def test_route_outcomes_agree_with_the_lookaheads_choice() -> None:
+    env = gym.make("NewtonPF/PlanarReach-v1")
+    policy = ControllerPolicy(env, "newton", lookahead=6, seed=3)
+    checked = 0
+    for seed in range(8):
+        env.reset(seed=seed)
+        field = dataclasses.replace(env.unwrapped.field, params=policy.potential_params)
+        q0 = env.unwrapped.joint_angles
+        outcomes = route_outcomes(policy, field, q0, 6)
+        route = choose_route(
+            policy.make_controller, field, q0, policy.waypoint_rng(field), n_waypoints=6, horizon=policy.horizon,
+            tolerance=policy.tolerance,
+        )  # fmt: skip
+        reached = outcomes["reached"]
+        assert outcomes["candidates"].shape == (len(reached), 4) and outcomes["candidates"][0, 3] == 1.0
+        # The lookahead takes the first candidate that reaches the goal: the direct route, or waypoint i.
+        first = int(np.argmax(reached)) if reached.any() else None
+        assert route.found == (first is not None)
+        if first is not None:
+            assert (route.waypoint is None) == (first == 0)
+            if first > 0:
+                np.testing.assert_allclose(outcomes["candidates"][first, :3], route.waypoint, atol=1e-6)  # stored in float32
+            checked += 1
+    assert checked >= 4
+    env.close()
+
+
+def test_smoke_waypoint_trains_loads_and_acts_through_the_evaluator(tmp_path: Path) -> None:
+    config = tmp_path / "waypoint.yml"
+    config.write_text(
+        yaml.safe_dump({"NewtonPF/PlanarReach-v1": {"n_scenes": 4, "n_candidates": 3, "epochs": 2, "hidden": [16]}})
+    )
+    out = tmp_path / "run"
+    result = train_waypoints("NewtonPF/PlanarReach-v1", 0, out, config, eval_episodes=2, progress=False)
+    assert result["final"]["scenes"] == 4 and result["final"]["candidates"] <= 4 * 4
+    assert len(list((out / "outcomes").glob("scenes_*.npz"))) == 1
+    env = gym.make("NewtonPF/PlanarReach-v1")
+    name, policy = load_agent(str(out / "model.zip"), env)
+    assert name == "waypoint" and isinstance(policy, LearnedWaypointPolicy)
+    summary = evaluate("NewtonPF/PlanarReach-v1", "agent", 2, TEST_SEED, agent=str(out / "model.zip"), progress=False)
+    assert summary["algorithm"] == "waypoint" and summary["episodes"] == 2
+    # A rerun keeps the outcomes it has and refits to the same scorer.
+    again = train_waypoints("NewtonPF/PlanarReach-v1", 0, out, config, eval_episodes=2, progress=False)
+    assert again["final"]["candidates"] == result["final"]["candidates"]
+    assert json.loads((out / "metrics.json").read_text())[0]["success_rate"] == result["final"]["success_rate"]
+    env.close()
+
+
+def test_the_scorer_picks_the_best_scored_candidate_and_the_direct_route_on_a_tie() -> None:
+    env = gym.make("NewtonPF/PlanarReach-v1")
+    env.reset(seed=0)
+    field = env.unwrapped.field
+    features = scene_features(field, env.unwrapped.joint_angles, 16)
+    scorer = Scorer(features.shape[0], (8,), seed=0)
+    for parameter in scorer.net.parameters():
+        parameter.data.zero_()  # every candidate scores 0: a tie
+    policy = LearnedWaypointPolicy(env, scorer, n_candidates=4, obstacle_slots=16)
+    observation, _ = env.reset(seed=0)
+    policy.predict(observation)
+    assert policy.chosen == [None]
+    assert WaypointConfig.from_entry({"n_scenes": 3}).n_candidates == 16
+    env.close()
