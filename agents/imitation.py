@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
-from agents.training import _write_json, library_versions, make_training_env, validation_record
+from agents.training import _write_json, library_versions, make_training_env, save_model, validation_record
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
 from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy
@@ -434,15 +434,16 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             )
             best = max(metrics[:-1], key=_score) if len(metrics) > 1 else None
             if best is None or _score(record) > _score(best):
-                model.save(out / "best_model.zip")
-            model.save(checkpoint / "model.zip")
-            torch.save(optimizer.state_dict(), optimizer_path)
+                save_model(model, out / "best_model.zip")
+            save_model(model, checkpoint / "model.zip")
+            torch.save(optimizer.state_dict(), optimizer_path.with_suffix(".partial"))
+            optimizer_path.with_suffix(".partial").replace(optimizer_path)
             _write_json(out / "metrics.json", metrics)
             state["rounds"] += 1
             state["collected"] = False
             state["wall_s"] = time.perf_counter() - clock
             _write_json(state_path, state)  # last: a state.json always describes a whole checkpoint
-        model.save(out / "model.zip")
+        save_model(model, out / "model.zip")
     finally:
         bar.close()
         env.close()

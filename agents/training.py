@@ -172,6 +172,13 @@ def _write_json(path: Path, document: Any) -> None:
     os.replace(partial, path)
 
 
+def save_model(model: Any, path: Path) -> None:
+    """``model.save(path)`` by way of a partial file, so that a kill mid-save leaves the old zip whole."""
+    partial = path.with_name(path.stem + ".partial.zip")
+    model.save(partial)
+    os.replace(partial, path)
+
+
 def make_training_env(env_id: str, env_kwargs: dict[str, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
     """One env as the run trains and validates on it: our env, the config's wrapper, then the safety filter."""
     env = make_env(env_id, **env_kwargs)
@@ -280,14 +287,16 @@ class Run:
         score = (record["success_rate"], -record["collision_rate"])
         if self.best is None or score > self.best:
             self.best = score
-            model.save(self.out / "best_model.zip")
+            save_model(model, self.out / "best_model.zip")
         self.save_checkpoint(model)
 
     def save_checkpoint(self, model: Any) -> None:
         self.checkpoint.mkdir(parents=True, exist_ok=True)
-        model.save(self.checkpoint / "model.zip")
+        save_model(model, self.checkpoint / "model.zip")
         if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
-            model.save_replay_buffer(self.checkpoint / "replay_buffer.pkl")
+            partial = self.checkpoint / "replay_buffer.partial.pkl"
+            model.save_replay_buffer(partial)
+            os.replace(partial, self.checkpoint / "replay_buffer.pkl")
         _write_json(self.out / "metrics.json", self.metrics)
         # Last, so that a state.json always describes a whole checkpoint.
         state = {
@@ -383,7 +392,7 @@ class Run:
                 )
             if not self.metrics or self.metrics[-1]["timesteps"] < model.num_timesteps:
                 self.validate_and_checkpoint(model, model.logger)
-            model.save(self.out / "model.zip")
+            save_model(model, self.out / "model.zip")
         finally:
             env.close()
             if self._eval_env is not None:
