@@ -130,3 +130,24 @@ def test_a_killed_dagger_run_resumes_and_keeps_its_finished_rounds(tmp_path: Pat
     assert metrics[-1]["timesteps"] >= 3_000 and (out / "model.zip").is_file()
     final = json.loads(state.read_text())
     assert final["pairs"] > saved["pairs"]
+
+
+def test_standardized_inputs_are_fixed_by_the_first_round_and_saved_with_the_policy(tmp_path: Path) -> None:
+    import torch
+
+    net = "dict(features_extractor_class=StandardizedExtractor, net_arch=dict(pi=[16], vf=[16]), log_std_init=-2.0)"
+    config = write_config(tmp_path, "bc", n_timesteps=400, epochs=1, policy_kwargs=net)
+    out = tmp_path / "run"
+    train_imitation(ImitationSpec("bc", ENV_ID, 0, out, config=config, eval_episodes=1), progress=False)
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    dataset = Dataset.load(out / "checkpoint" / "dataset.npz", state["pairs"])
+    heldout = np.array(dataset.episode_ids) < max(1, round(HELDOUT_SHARE * state["demo_episodes"]))
+    observations, _ = dataset.arrays(~heldout)
+    env = make_training_env(ENV_ID, {}, None, False)
+    _, model = load_agent(str(out / "model.zip"), env)
+    extractor = model.policy.features_extractor
+    flat = np.concatenate([observations[key].reshape(len(observations[key]), -1) for key in sorted(observations)], axis=1)
+    np.testing.assert_allclose(extractor.mean.numpy(), flat.mean(axis=0), rtol=1e-4, atol=1e-6)
+    features = extractor(model.policy.obs_to_tensor({k: v[:64] for k, v in observations.items()})[0])
+    assert torch.all(torch.isfinite(features)) and float(features.abs().mean()) < 3.0
+    env.close()
