@@ -18,7 +18,12 @@ trained by logistic regression on the lookahead's own model runs: for every
 training scene, the direct route and every candidate are run in the model
 (:func:`route_outcomes`) and labelled by whether they reach the goal without a
 collision. That is more than the lookahead's choice (the first success) and
-costs the same kind of model runs.
+costs the same kind of model runs. A tenth of the scenes is held out of the fit
+to measure how often its pick reaches the goal (:func:`pick_quality`).
+
+Not done yet: refining the scorer by RL in the env. The model's outcome of a
+route is the env's up to float rounding, so a bandit on the env's outcomes would
+add scenes, not a new signal; the dense return would be one.
 
 **Candidates at run time** come from :func:`~controllers.lookahead.sample_waypoints`
 with :meth:`~gym_newtonpf.expert.ControllerPolicy.waypoint_rng`, so each scene
@@ -233,6 +238,36 @@ def _fit(scorer: Scorer, scenes: NDArray[np.float32], candidates: NDArray[np.flo
     return loss_sum / max(batches, 1)
 
 
+#: Share of the training scenes held out of the fit, to measure the scorer's picks.
+HELDOUT_SHARE = 0.1
+
+
+def pick_quality(
+    scorer: Scorer,
+    scenes: NDArray[np.float32],
+    candidates: NDArray[np.float32],
+    labels: NDArray[np.float32],
+    ids: NDArray[np.int64],
+) -> dict[str, float]:
+    """On held-out scenes, how often the route each strategy takes reaches the goal in the model.
+
+    ``heldout_pick_reaches``: the scorer's pick; ``heldout_direct_reaches``: the direct route
+    (the reactive expert); ``heldout_any_reaches``: some candidate (the lookahead's bound).
+    """
+    picked, direct, any_ = [], [], []
+    for scene in np.unique(ids):
+        rows = ids == scene
+        scores = scorer.score(scenes[rows][0], candidates[rows])
+        picked.append(labels[rows][int(np.argmax(scores))])
+        direct.append(labels[rows][0])
+        any_.append(labels[rows].max())
+    return {
+        "heldout_pick_reaches": float(np.mean(picked)),
+        "heldout_direct_reaches": float(np.mean(direct)),
+        "heldout_any_reaches": float(np.mean(any_)),
+    }
+
+
 #: Scenes per saved chunk of outcomes: an interruption loses at most this many.
 CHUNK_SCENES = 50
 
@@ -302,8 +337,13 @@ def train_waypoints(
     scenes_all = np.concatenate([a["scenes"] for a in arrays])
     candidates_all = np.concatenate([a["candidates"] for a in arrays])
     labels = np.concatenate([a["reached"] for a in arrays]).astype(np.float32)
+    # Scenes start at their direct-route row; the last tenth of them is held out to measure the scorer's picks.
+    scene_ids = np.cumsum(candidates_all[:, 3] == 1.0) - 1
+    n_held = max(1, int(HELDOUT_SHARE * (scene_ids[-1] + 1)))
+    held = scene_ids > scene_ids[-1] - n_held
     scorer = Scorer(scenes_all.shape[1], config.hidden, seed)
-    loss = _fit(scorer, scenes_all, candidates_all, labels, config, seed)
+    loss = _fit(scorer, scenes_all[~held], candidates_all[~held], labels[~held], config, seed)
+    picks = pick_quality(scorer, scenes_all[held], candidates_all[held], labels[held], scene_ids[held])
     extra = {"n_candidates": config.n_candidates, "obstacle_slots": config.obstacle_slots, "gains": config.gains}
     scorer.save(out / "model.zip", extra)
     from agents.loading import write_agent_card
@@ -316,6 +356,8 @@ def train_waypoints(
         "candidates": len(labels),
         "reachable_share": float(labels.mean()),
         "train_loss": loss,
+        "heldout_scenes": n_held,
+        **picks,
         "wall_s": round(time.perf_counter() - start, 1),
         "outcomes_s_this_run": round(collect_s, 1),
         **validation_record(eval_env, learned, eval_episodes),
