@@ -54,7 +54,8 @@ def _eval(args: argparse.Namespace) -> int:
 
     kwargs = parse_env_kwargs(args.env_kwargs)
     summaries = []
-    runs = [(controller, None) for controller in args.controller] + [("agent", spec) for spec in args.agent]
+    controllers = args.controller if args.controller is not None else ([] if args.agent else ["newton"])
+    runs = [(controller, None) for controller in controllers] + [("agent", spec) for spec in args.agent]
     for controller, agent in runs:
         summaries.append(
             evaluate(
@@ -190,7 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evaluation.add_argument("--env", required=True, help="a registered id, e.g. NewtonPF/PlanarReach-v1")
     evaluation.add_argument(
-        "--controller", nargs="+", choices=CONTROLLERS, default=["newton"], help="one or more controllers (default: newton)"
+        "--controller",
+        nargs="+",
+        choices=CONTROLLERS,
+        help="one or more controllers (default: newton, or none when --agent is given)",
     )
     evaluation.add_argument("--episodes", type=int, default=100, help="episodes per controller (default: 100)")
     evaluation.add_argument(

@@ -8,6 +8,7 @@ policy's decision time per step; the summary has the form::
     {"env_id", "controller", "episodes", "seed", "success_rate", "success_ci95": [low, high],
      "collision_rate", "collision_ci95": [low, high], "min_clearance": {"mean", "p05", "p10", "min"},
      "mean_return", "mean_steps", "mean_path_length", "oscillation_index", "step_time_us": {"median", "p95"},
+     "first_step_time_ms": {"median", "p95"},
      "per_episode": [...]}
 
 The ``*_ci95`` entries are 95 % Wilson score intervals over the episodes
@@ -208,6 +209,8 @@ def summarise(
     times = np.concatenate([r.step_times_us for r in records]) if records else np.zeros(0)
     # The first predict of an episode includes the lookahead's planning.
     first = np.array([r.step_times_us[0] / 1e3 for r in records if r.route is not None])
+    # Every policy's first action, where a planner plans (the lookahead; a learned waypoint scores its candidates).
+    first_any = np.array([r.step_times_us[0] / 1e3 for r in records if r.step_times_us])
     successes, collisions = sum(r.success for r in records), sum(r.collision for r in records)
     return {
         "env_id": env_id,
@@ -231,6 +234,9 @@ def summarise(
         "oscillation_index": float(np.mean([r.oscillation_index for r in records])),
         "step_time_us": {"median": float(np.median(times)), "p95": float(np.percentile(times, 95))},
         "plan_time_ms": {"median": float(np.median(first)), "p95": float(np.percentile(first, 95))} if first.size else None,
+        "first_step_time_ms": {"median": float(np.median(first_any)), "p95": float(np.percentile(first_any, 95))}
+        if first_any.size
+        else None,
         "routes": {name: sum(r.route == name for r in records) for name in ("direct", "waypoint", "none found")}
         if lookahead
         else None,

@@ -13,7 +13,8 @@ tick, bounded and damped as the expert always is. It never runs the model.
 **The scorer** :math:`f_\\theta(s, c) \\in \\mathbb R` is an MLP on the scene
 :math:`s` (goal, start configuration and the padded obstacle set of
 :mod:`gym_newtonpf.obstacle_list`) and a candidate :math:`c` (a waypoint's
-position and a flag for the direct route, whose position is the goal's). It is
+position and a flag for the direct route, whose position is the goal's, with the
+geometry of its route: :func:`route_geometry`). It is
 trained by logistic regression on the lookahead's own model runs: for every
 training scene, the direct route and every candidate are run in the model
 (:func:`route_outcomes`) and labelled by whether they reach the goal without a
@@ -51,6 +52,7 @@ from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
 from controllers.controller import Controller
 from controllers.field import PotentialField
+from controllers.kinematics import forward_kinematics
 from controllers.lookahead import sample_waypoints
 from controllers.planner import plan
 from controllers.waypoint import WaypointController
@@ -66,6 +68,57 @@ SWITCH_RADIUS = 0.1
 def scene_features(field: PotentialField, q0: NDArray[np.float64], slots: int) -> NDArray[np.float32]:
     """``(3 + n + 5 slots,)``: the goal [m], the start [rad] and the padded obstacle set."""
     return np.concatenate([field.goal, q0, encode_obstacles(field.obstacles, slots).ravel()]).astype(np.float32)
+
+
+#: Clearance reported when a scene has no obstacles [m].
+NO_OBSTACLE_CLEARANCE = 10.0
+
+
+def _segment_clearance(a: NDArray[np.float64], b: NDArray[np.float64], obstacles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(m,)``: the least distance from segment ``a[i]``-``b[i]`` to the surface of row ``i``'s obstacles [m]."""
+    ab = b - a
+    length2 = np.maximum((ab * ab).sum(axis=1), 1e-12)
+    t = np.clip(np.einsum("mkj,mj->mk", obstacles[:, :, :3] - a[:, None], ab) / length2[:, None], 0.0, 1.0)
+    closest = a[:, None] + t[..., None] * ab[:, None]
+    gaps = np.linalg.norm(obstacles[:, :, :3] - closest, axis=2) - obstacles[:, :, 3]
+    return np.where(obstacles[:, :, 4] > 0, gaps, NO_OBSTACLE_CLEARANCE).min(axis=1)
+
+
+def route_geometry(
+    scenes: NDArray[np.float32], candidates: NDArray[np.float32], ee0: NDArray[np.float64], slots: int
+) -> NDArray[np.float32]:
+    """``(m, 5 + 3 slots)``: the geometry of each candidate's route, which the scorer sees beside the raw features.
+
+    Per row: the waypoint's distance to the goal; the clearance [m] of the waypoint
+    itself, of the straight lines waypoint-goal, start-waypoint and start-goal (the
+    start being the end effector's start position ``ee0``, ``(m, 3)``) from the
+    obstacles' bounding spheres; then every obstacle's centre relative to the waypoint
+    (zero for padding). A line through an obstacle has a negative clearance.
+    """
+    goal = scenes[:, :3].astype(np.float64)
+    obstacles = scenes[:, -5 * slots :].reshape(len(scenes), slots, 5).astype(np.float64)
+    waypoint = candidates[:, :3].astype(np.float64)
+    columns = [
+        np.linalg.norm(waypoint - goal, axis=1),
+        _segment_clearance(waypoint, waypoint, obstacles),
+        _segment_clearance(waypoint, goal, obstacles),
+        _segment_clearance(ee0, waypoint, obstacles),
+        _segment_clearance(ee0, goal, obstacles),
+    ]
+    relative = (obstacles[:, :, :3] - waypoint[:, None]) * (obstacles[:, :, 4:5] > 0)
+    return np.hstack([np.stack(columns, axis=1), relative.reshape(len(scenes), -1)]).astype(np.float32)
+
+
+def scorer_candidates(
+    scenes: NDArray[np.float32], candidates: NDArray[np.float32], ee0: NDArray[np.float64], slots: int
+) -> NDArray[np.float32]:
+    """The scorer's candidate input: the raw features (:func:`candidate_features`) and :func:`route_geometry`."""
+    return np.hstack([candidates, route_geometry(scenes, candidates, ee0, slots)])
+
+
+def candidate_dim(slots: int) -> int:
+    """Width of :func:`scorer_candidates`' rows."""
+    return CANDIDATE_FEATURES + 5 + 3 * slots
 
 
 def candidate_features(field: PotentialField, waypoints: NDArray[np.float64]) -> NDArray[np.float32]:
@@ -95,18 +148,18 @@ def route_outcomes(policy: ControllerPolicy, field: PotentialField, q0: NDArray[
 class Scorer:
     """The MLP :math:`f_\\theta(s, c)` (module docstring), with its sizes, saved and loaded as one file."""
 
-    def __init__(self, scene_dim: int, hidden: Sequence[int] = (256, 256), seed: int = 0) -> None:
+    def __init__(self, scene_dim: int, candidate_dim: int, hidden: Sequence[int] = (256, 256), seed: int = 0) -> None:
         import torch
 
         torch.manual_seed(seed)
         layers: list[Any] = []
-        width = scene_dim + CANDIDATE_FEATURES
+        width = scene_dim + candidate_dim
         for size in hidden:
             layers += [torch.nn.Linear(width, size), torch.nn.ReLU()]
             width = size
         layers.append(torch.nn.Linear(width, 1))
         self.net = torch.nn.Sequential(*layers)
-        self.scene_dim, self.hidden = scene_dim, tuple(int(h) for h in hidden)
+        self.scene_dim, self.candidate_dim, self.hidden = scene_dim, candidate_dim, tuple(int(h) for h in hidden)
 
     def logits(self, scenes: Any, candidates: Any) -> Any:
         import torch
@@ -114,7 +167,7 @@ class Scorer:
         return self.net(torch.cat([scenes, candidates], dim=-1)).squeeze(-1)
 
     def score(self, scene: NDArray[np.float32], candidates: NDArray[np.float32]) -> NDArray[np.float32]:
-        """``(k,)`` logits of ``candidates`` (``(k, 4)``) in ``scene``: one forward pass."""
+        """``(k,)`` logits of ``candidates`` (``(k, candidate_dim)``, :func:`scorer_candidates`) in ``scene``: one pass."""
         import torch
 
         with torch.no_grad():
@@ -125,7 +178,8 @@ class Scorer:
         import torch
 
         partial = path.with_name(path.name + ".partial")
-        torch.save({"state_dict": self.net.state_dict(), "scene_dim": self.scene_dim, "hidden": self.hidden, **extra}, partial)
+        sizes = {"scene_dim": self.scene_dim, "candidate_dim": self.candidate_dim, "hidden": self.hidden}
+        torch.save({"state_dict": self.net.state_dict(), **sizes, **extra}, partial)
         partial.replace(path)
 
     @classmethod
@@ -133,7 +187,7 @@ class Scorer:
         import torch
 
         document = torch.load(path, weights_only=True)
-        scorer = cls(int(document["scene_dim"]), document["hidden"])
+        scorer = cls(int(document["scene_dim"]), int(document["candidate_dim"]), document["hidden"])
         scorer.net.load_state_dict(document["state_dict"])
         scorer.net.eval()
         return scorer, document
@@ -162,7 +216,11 @@ class LearnedWaypointPolicy(ControllerPolicy):
 
     def _plan(self, field: PotentialField, q: NDArray[np.float64], horizon: int) -> tuple[Controller, None]:
         waypoints = sample_waypoints(field, self.lookahead, self.waypoint_rng(field))
-        scores = self.scorer.score(scene_features(field, q, self.obstacle_slots), candidate_features(field, waypoints))
+        scene = scene_features(field, q, self.obstacle_slots)
+        raw = candidate_features(field, waypoints)
+        ee0 = np.repeat(forward_kinematics(field.chain, q).ee_position[None], len(raw), axis=0)
+        candidates = scorer_candidates(np.repeat(scene[None], len(raw), axis=0), raw, ee0, self.obstacle_slots)
+        scores = self.scorer.score(scene, candidates)
         best = int(np.argmax(scores))  # the first maximum: the direct route on a tie
         waypoint = None if best == 0 else waypoints[best - 1]
         self.chosen.append(waypoint)
@@ -341,7 +399,8 @@ def train_waypoints(
     scene_ids = np.cumsum(candidates_all[:, 3] == 1.0) - 1
     n_held = max(1, int(HELDOUT_SHARE * (scene_ids[-1] + 1)))
     held = scene_ids > scene_ids[-1] - n_held
-    scorer = Scorer(scenes_all.shape[1], config.hidden, seed)
+    candidates_all = scorer_candidates(scenes_all, candidates_all, _start_positions(env, scenes_all), config.obstacle_slots)
+    scorer = Scorer(scenes_all.shape[1], candidates_all.shape[1], config.hidden, seed)
     loss = _fit(scorer, scenes_all[~held], candidates_all[~held], labels[~held], config, seed)
     picks = pick_quality(scorer, scenes_all[held], candidates_all[held], labels[held], scene_ids[held])
     extra = {"n_candidates": config.n_candidates, "obstacle_slots": config.obstacle_slots, "gains": config.gains}
@@ -366,6 +425,15 @@ def train_waypoints(
     env.close()
     _write_json(out / "metrics.json", [record])
     return {"out": str(out), "model": str(out / "model.zip"), "final": record, "best": record, "validation_seed": VALIDATION_SEED}
+
+
+def _start_positions(env: Any, scenes: NDArray[np.float32]) -> NDArray[np.float64]:
+    """``(m, 3)`` the end effector's position at each row's start configuration (scene columns 3 to 3 + n)."""
+    chain = env.unwrapped.chain
+    starts = scenes[:, 3 : 3 + chain.n_joints].astype(np.float64)
+    unique, inverse = np.unique(starts, axis=0, return_inverse=True)
+    positions = np.array([forward_kinematics(chain, q).ee_position for q in unique])
+    return positions[inverse.reshape(-1)]
 
 
 def _expert_field(field: PotentialField, policy: ControllerPolicy) -> PotentialField:

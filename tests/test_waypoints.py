@@ -14,7 +14,16 @@ import gym_newtonpf  # noqa: F401  (registers the ids)
 from agents.evaluation import evaluate
 from agents.loading import load_agent
 from agents.seeds import TEST_SEED
-from agents.waypoints import LearnedWaypointPolicy, Scorer, WaypointConfig, route_outcomes, scene_features, train_waypoints
+from agents.waypoints import (
+    LearnedWaypointPolicy,
+    Scorer,
+    WaypointConfig,
+    candidate_dim,
+    route_geometry,
+    route_outcomes,
+    scene_features,
+    train_waypoints,
+)
 from controllers.lookahead import choose_route
 from gym_newtonpf.expert import ControllerPolicy
 
@@ -72,7 +81,7 @@ def test_the_scorer_picks_the_best_scored_candidate_and_the_direct_route_on_a_ti
     env.reset(seed=0)
     field = env.unwrapped.field
     features = scene_features(field, env.unwrapped.joint_angles, 16)
-    scorer = Scorer(features.shape[0], (8,), seed=0)
+    scorer = Scorer(features.shape[0], candidate_dim(16), (8,), seed=0)
     for parameter in scorer.net.parameters():
         parameter.data.zero_()  # every candidate scores 0: a tie
     policy = LearnedWaypointPolicy(env, scorer, n_candidates=4, obstacle_slots=16)
@@ -81,3 +90,19 @@ def test_the_scorer_picks_the_best_scored_candidate_and_the_direct_route_on_a_ti
     assert policy.chosen == [None]
     assert WaypointConfig.from_entry({"n_scenes": 3}).n_candidates == 16
     env.close()
+
+
+def test_route_geometry_measures_clearance_along_the_straight_lines() -> None:
+    # One obstacle of radius 0.1 at (1, 0, 0); goal at (2, 0, 0); waypoint at (1, 1, 0); start at the origin.
+    slots = 2
+    scene = np.zeros((1, 3 + 1 + 5 * slots), dtype=np.float32)
+    scene[0, :3] = (2.0, 0.0, 0.0)
+    scene[0, 4:9] = (1.0, 0.0, 0.0, 0.1, 1.0)
+    candidate = np.array([[1.0, 1.0, 0.0, 0.0]], dtype=np.float32)
+    geometry = route_geometry(scene, candidate, np.zeros((1, 3)), slots)[0]
+    np.testing.assert_allclose(geometry[0], np.sqrt(2.0), rtol=1e-6)  # waypoint to goal
+    np.testing.assert_allclose(geometry[1], 0.9, rtol=1e-6)  # the waypoint's own clearance
+    np.testing.assert_allclose(geometry[2], np.sqrt(0.5) - 0.1, rtol=1e-6)  # waypoint-goal passes at sqrt(1/2)
+    np.testing.assert_allclose(geometry[4], -0.1, atol=1e-6)  # start-goal runs through the obstacle's centre
+    np.testing.assert_allclose(geometry[5:8], (0.0, -1.0, 0.0), atol=1e-6)  # the obstacle relative to the waypoint
+    np.testing.assert_array_equal(geometry[8:], 0.0)  # padding
