@@ -363,7 +363,6 @@ def train_waypoints(
     scene_seeds = scene_rng.integers(*TRAINING_SEEDS, size=config.n_scenes)
     outcomes = out / "outcomes"
     outcomes.mkdir(exist_ok=True)
-    start = time.perf_counter()
     bar = tqdm(total=config.n_scenes, desc=f"waypoint outcomes on {env_id}", unit="scene", disable=not progress)
     try:
         for first in range(0, config.n_scenes, CHUNK_SCENES):
@@ -373,6 +372,7 @@ def train_waypoints(
                 bar.update(len(seeds))
                 continue
             scenes, candidates, reached = [], [], []
+            chunk_start = time.perf_counter()
             for scene_seed in seeds:
                 env.reset(seed=int(scene_seed))
                 base: Any = env.unwrapped
@@ -384,17 +384,22 @@ def train_waypoints(
                 reached.append(result["reached"])
                 bar.update(1)
             partial = chunk.with_name(chunk.name + ".partial.npz")
-            np.savez(
-                partial, scenes=np.concatenate(scenes), candidates=np.concatenate(candidates), reached=np.concatenate(reached)
-            )
+            arrays = {
+                "scenes": np.concatenate(scenes),
+                "candidates": np.concatenate(candidates),
+                "reached": np.concatenate(reached),
+            }
+            arrays["seconds"] = np.array(time.perf_counter() - chunk_start)  # so that a resumed run still knows the total
+            np.savez(partial, **arrays)
             partial.replace(chunk)
     finally:
         bar.close()
-    collect_s = time.perf_counter() - start
-    arrays = [np.load(p) for p in sorted(outcomes.glob("scenes_*.npz"))]
-    scenes_all = np.concatenate([a["scenes"] for a in arrays])
-    candidates_all = np.concatenate([a["candidates"] for a in arrays])
-    labels = np.concatenate([a["reached"] for a in arrays]).astype(np.float32)
+    saved = [np.load(p) for p in sorted(outcomes.glob("scenes_*.npz"))]
+    outcomes_s = sum(float(a["seconds"]) for a in saved if "seconds" in a.files)
+    fit_start = time.perf_counter()
+    scenes_all = np.concatenate([a["scenes"] for a in saved])
+    candidates_all = np.concatenate([a["candidates"] for a in saved])
+    labels = np.concatenate([a["reached"] for a in saved]).astype(np.float32)
     # Scenes start at their direct-route row; the last tenth of them is held out to measure the scorer's picks.
     scene_ids = np.cumsum(candidates_all[:, 3] == 1.0) - 1
     n_held = max(1, int(HELDOUT_SHARE * (scene_ids[-1] + 1)))
@@ -417,8 +422,9 @@ def train_waypoints(
         "train_loss": loss,
         "heldout_scenes": n_held,
         **picks,
-        "wall_s": round(time.perf_counter() - start, 1),
-        "outcomes_s_this_run": round(collect_s, 1),
+        # The model runs of every chunk, whichever run made it, plus this run's fit and validation.
+        "wall_s": round(outcomes_s + time.perf_counter() - fit_start, 1),
+        "outcomes_s": round(outcomes_s, 1),
         **validation_record(eval_env, learned, eval_episodes),
     }
     eval_env.close()
