@@ -384,7 +384,7 @@ def train_waypoints(
                 reached.append(result["reached"])
                 bar.update(1)
             partial = chunk.with_name(chunk.name + ".partial.npz")
-            arrays = {
+            arrays: dict[str, Any] = {
                 "scenes": np.concatenate(scenes),
                 "candidates": np.concatenate(candidates),
                 "reached": np.concatenate(reached),
