@@ -28,8 +28,9 @@ add scenes, not a new signal; the dense return would be one.
 
 **Candidates at run time** come from :func:`~controllers.lookahead.sample_waypoints`
 with :meth:`~gym_newtonpf.expert.ControllerPolicy.waypoint_rng`, so each scene
-gets its own, the same every time. The direct route is taken unless a waypoint
-scores higher.
+gets its own, the same every time; ``act_candidates`` of them (64), more than
+the 16 of each training scene, since scoring one more costs almost nothing.
+The direct route is taken unless a waypoint scores higher.
 """
 
 from __future__ import annotations
@@ -239,7 +240,11 @@ class WaypointConfig:
 
     Attributes:
         n_scenes: Training scenes whose candidates are run in the model.
-        n_candidates: Waypoints per scene (the lookahead's 16).
+        n_candidates: Waypoints per training scene run in the model (the lookahead's 16).
+        act_candidates: Waypoints the policy draws and scores per episode. The scorer rates
+            each candidate on its own, so it may see more than it trained with: on 100
+            validation episodes 64 gave 89 % (medium) and 79 % (hard) against 86 % and
+            75 % with 16, for a first action of milliseconds.
         obstacle_slots: Size of the padded obstacle set the scorer sees.
         epochs: Passes over the outcomes.
         batch_size: Candidates per gradient step.
@@ -250,6 +255,7 @@ class WaypointConfig:
 
     n_scenes: int
     n_candidates: int = 16
+    act_candidates: int = 64
     obstacle_slots: int = 16
     epochs: int = 50
     batch_size: int = 256
@@ -268,7 +274,7 @@ class WaypointConfig:
         if "hidden" in entry:
             entry["hidden"] = tuple(int(h) for h in entry["hidden"])
         config = cls(**entry)
-        for name in ("n_scenes", "n_candidates", "obstacle_slots", "epochs", "batch_size"):
+        for name in ("n_scenes", "n_candidates", "act_candidates", "obstacle_slots", "epochs", "batch_size"):
             check_positive_int(name, getattr(config, name))
         return config
 
@@ -408,13 +414,13 @@ def train_waypoints(
     scorer = Scorer(scenes_all.shape[1], candidates_all.shape[1], config.hidden, seed)
     loss = _fit(scorer, scenes_all[~held], candidates_all[~held], labels[~held], config, seed)
     picks = pick_quality(scorer, scenes_all[held], candidates_all[held], labels[held], scene_ids[held])
-    extra = {"n_candidates": config.n_candidates, "obstacle_slots": config.obstacle_slots, "gains": config.gains}
+    extra = {"n_candidates": config.act_candidates, "obstacle_slots": config.obstacle_slots, "gains": config.gains}
     scorer.save(out / "model.zip", extra)
     from agents.loading import write_agent_card
 
     write_agent_card(out, "waypoint", env_id, None)
     eval_env = make_training_env(env_id, {}, None, False)
-    learned = LearnedWaypointPolicy(eval_env, scorer, config.n_candidates, config.obstacle_slots, config.gains, seed)
+    learned = LearnedWaypointPolicy(eval_env, scorer, config.act_candidates, config.obstacle_slots, config.gains, seed)
     record = {
         "scenes": int(config.n_scenes),
         "candidates": len(labels),

@@ -3,6 +3,7 @@
 NewtonPF/PlanarReach-v1: &planar
   n_scenes: 2000
   n_candidates: 16
+  act_candidates: 64
   obstacle_slots: 16
   epochs: 40
   batch_size: 256
