@@ -157,7 +157,7 @@ def _train(args: argparse.Namespace) -> int:
 def _package(args: argparse.Namespace) -> int:
     from agents.pretrained import package_agent
 
-    folder = package_agent(args.run, args.name, args.eval, args.model)
+    folder = package_agent(args.run, args.name, args.eval, args.model, note=args.note)
     print(f"packaged {folder}: newtonpf eval --agent pretrained:{args.name}")
     return 0
 
@@ -286,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     package.add_argument("--name", required=True, help="the name for pretrained:NAME")
     package.add_argument("--eval", type=Path, required=True, help="the agent's newtonpf eval JSON on the test seeds")
     package.add_argument("--model", default="best_model.zip", help="which zip of the run (default: best_model.zip)")
+    package.add_argument("--note", default="", help="a sentence for the model card (how it was measured, what it is for)")
     package.set_defaults(handler=_package)
     return parser
 

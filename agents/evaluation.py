@@ -287,10 +287,16 @@ def evaluate(
     if agent is not None:
         from agents.loading import read_agent_card
 
-        # An agent that trained through a wrapper (a residual on the expert) is scored through it too.
-        wrapper = read_agent_card(agent).get("env_wrapper")
+        # An agent that trained through a wrapper (a residual on the expert), or with env kwargs (the obstacle
+        # list), is scored through the same.
+        card = read_agent_card(agent)
+        wrapper = card.get("env_wrapper")
         if wrapper is not None:
             extra["env_wrapper"] = wrapper
+        for key, value in card.get("env_kwargs", {}).items():
+            if key in kwargs and kwargs[key] != value:
+                raise ValueError(f"the agent was trained with {key}={value!r}; env kwargs give {kwargs[key]!r}")
+            kwargs[key] = value
     env = _wrapped(make_env(env_id, **kwargs), wrapper, safety_filter)
     if agent is not None:
         from agents.loading import load_agent

@@ -57,6 +57,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
+from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
 from agents.training import _write_json, library_versions, make_training_env, save_model, validation_record
 from agents.zoo_config import config_path, read_entry
@@ -358,6 +359,7 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
         _write_json(out / "config.json", {**document, "versions": library_versions(), "command": sys.argv})
 
     env_kwargs = dict(config.env_kwargs or {})
+    write_agent_card(out, "ppo", spec.env_id, None, env_kwargs)
     env = make_training_env(spec.env_id, env_kwargs, None, False)
     eval_env = make_training_env(spec.env_id, env_kwargs, None, False)
     labeller = ControllerPolicy(env, "newton", lookahead=config.expert_lookahead, gains=config.expert_gains, replan=False)

@@ -28,10 +28,13 @@ PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 AGENT_CARD = "agent.json"
 
 
-def write_agent_card(folder: Path, algorithm: str, env_id: str, env_wrapper: str | None) -> Path:
-    """Write ``folder/agent.json``: what an evaluator needs beyond the zip."""
+def write_agent_card(
+    folder: Path, algorithm: str, env_id: str, env_wrapper: str | None, env_kwargs: dict[str, Any] | None = None
+) -> Path:
+    """Write ``folder/agent.json``: what an evaluator needs beyond the zip (the env's kwargs and wrapper)."""
     path = folder / AGENT_CARD
-    path.write_text(json.dumps({"algorithm": algorithm, "env_id": env_id, "env_wrapper": env_wrapper}, indent=2) + "\n")
+    card = {"algorithm": algorithm, "env_id": env_id, "env_wrapper": env_wrapper, "env_kwargs": dict(env_kwargs or {})}
+    path.write_text(json.dumps(card, indent=2) + "\n")
     return path
 
 

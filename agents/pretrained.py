@@ -41,7 +41,7 @@ def _run_wall_time(run: Path) -> float | None:
 
 
 def package_agent(
-    run: Path, name: str, evaluation: Path, model: str = "best_model.zip", destination: Path = PRETRAINED_DIR
+    run: Path, name: str, evaluation: Path, model: str = "best_model.zip", destination: Path = PRETRAINED_DIR, note: str = ""
 ) -> Path:
     """Copy the run's ``model`` into ``destination/name`` with its agent card and model cards; the folder.
 
@@ -70,7 +70,7 @@ def package_agent(
         "env_id": config["env_id"],
         "seed": config["seed"],
         "command": " ".join(["newtonpf", *config.get("command", [])[1:]]) if config.get("command") else None,
-        "steps": config.get("steps"),
+        "budget": _budget(config),
         "wall_s": _run_wall_time(run),
         "safety_filter": bool(summary.get("safety_filter", False)),
         "versions": config.get("versions"),
@@ -84,7 +84,9 @@ def package_agent(
             "min_clearance_p10": summary["min_clearance"]["p10"],
             "mean_steps": summary["mean_steps"],
             "step_time_us": summary["step_time_us"],
+            "first_step_time_ms": summary.get("first_step_time_ms"),
         },
+        "note": note,
         "check": {
             "episodes": len(episodes),
             "seed": summary["seed"],
@@ -94,6 +96,21 @@ def package_agent(
     (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
     (folder / "MODEL_CARD.md").write_text(model_card_markdown(card))
     return folder
+
+
+def _first_action(test: dict[str, Any]) -> str:
+    first = test.get("first_step_time_ms")
+    if not first:
+        return ""
+    return f"Its first action of an episode takes a median of {first['median']:.1f} ms (p95 {first['p95']:.1f} ms)."
+
+
+def _budget(config: dict[str, Any]) -> str:
+    if config.get("steps") is not None:
+        return f"{config['steps']:,} env steps"
+    hyper = config.get("hyperparams", {})
+    routes = f"the direct route and {hyper.get('n_candidates')} waypoints"
+    return f"{hyper.get('n_scenes', 0):,} training scenes, each with {routes} run in the model"
 
 
 def model_card_markdown(card: dict[str, Any]) -> str:
@@ -112,7 +129,7 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         str(card["command"]),
         "```",
         "",
-        f"{card['steps']:,} env steps; {wall / 60:.0f} min of wall time on the 2-core CI machine." if wall else "",
+        f"{card['budget']}; {wall / 60:.0f} min of wall time on the 2-core CI machine." if wall else card["budget"],
         "",
         "## Test figures",
         "",
@@ -125,6 +142,10 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         f"| {format_rate(test['collision_rate'], test['collision_ci95'])} "
         f"| {'-' if clearance is None else f'{1000 * clearance:.1f} mm'} | {test['mean_steps']:.0f} "
         f"| {test['step_time_us']['median']:.0f} / {test['step_time_us']['p95']:.0f} us |",
+        "",
+        _first_action(test),
+        "",
+        card.get("note", ""),
         "",
         f"On the first {card['check']['episodes']} of those scenes it succeeds in {100 * card['check']['success_rate']:.1f} %; "
         "`tests/test_pretrained.py` checks that it still does.",

@@ -377,7 +377,7 @@ class Run:
             _write_json(config_file, {**self.document, "versions": library_versions(), "command": sys.argv})
         if (self.out / "model.zip").is_file() and state is not None and self.start_steps >= self.steps:
             return self._result()
-        write_agent_card(self.out, self.document["algorithm"], self.spec.env_id, self.hyper.env_wrapper)
+        write_agent_card(self.out, self.document["algorithm"], self.spec.env_id, self.hyper.env_wrapper, self.hyper.env_kwargs)
         env = self._make_vec_env()
         try:
             model = self._new_model(env) if state is None else self._resume(env)
