@@ -53,7 +53,8 @@ def test_a_sweep_resumes_without_redoing_finished_cells(tmp_path: Path, monkeypa
     monkeypatch.setattr(sweep, "run_cell", counting)
     second = sweep.run_sweep(tmp_path, cells, episodes=1, progress=False)
     assert calls == [cells[1].key]
-    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("step_time_us", "plan_time_ms")} for r in rs]  # noqa: E731
+    timings = ("step_time_us", "plan_time_ms", "first_step_time_ms")
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in timings} for r in rs]  # noqa: E731
     assert strip(first) == strip(second)  # the same seeds give the same episodes
     assert sweep.run_sweep(tmp_path, cells[:1], episodes=2, progress=False)[0]["episodes"] == 2  # never the 1-episode cell
     paths = sweep.write_outputs(tmp_path, second)

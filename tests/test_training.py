@@ -194,9 +194,10 @@ def test_the_zoo_trainer_runs_on_every_shipped_rl_config(tmp_path: Path, algo: s
     assert finished.returncode == 0, finished.stderr[-2000:]
     saved = list(tmp_path.rglob(f"{env_id.replace('/', '-')}.zip"))
     assert len(saved) == 1
-    from agents.evaluation import make_env
+    from agents.training import make_training_env
 
-    env = make_env(env_id)
+    wrapper = resolve(read_entry(CONFIG_DIR / f"{config}.yml", env_id)).env_wrapper
+    env = make_training_env(env_id, {}, wrapper, False)  # a residual agent sees the wrapper's observation
     name, model = load_agent(str(saved[0]), env)  # HER models load only with their env
     assert name == algorithm and model.num_timesteps >= 300
     env.close()
