@@ -395,7 +395,7 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
     try:
         while True:
             first = state["rounds"] == 0
-            if not state["collected"]:
+            if not state.get("collected", False):
                 if state["steps"] >= budget or (not first and spec.algo == "bc"):
                     break
                 round_budget = min(config.demo_timesteps if first else config.round_timesteps, budget - state["steps"])
