@@ -24,8 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 #: Where the shipped hyperparameter files live.
 CONFIG_DIR = Path(__file__).parent / "configs"
 
@@ -66,6 +64,8 @@ def read_entry(path: Path, env_id: str) -> dict[str, Any]:
     Raises:
         ValueError: If the file is missing, not a mapping, or has no entry for ``env_id``.
     """
+    import yaml  # with the [rl] extra, like everything that trains
+
     if not path.is_file():
         raise ValueError(f"config {str(path)!r} is not a file")
     with path.open() as stream:

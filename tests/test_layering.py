@@ -64,3 +64,23 @@ def test_only_the_simulation_module_imports_pybullet() -> None:
         path for path, names in imported_top_level_modules("gym_newtonpf").items() if names & {"pybullet", "pybullet_utils"}
     }
     assert importers == {"gym_newtonpf/simulation.py"}
+
+
+def test_the_command_line_starts_without_the_rl_extra() -> None:
+    # The README's first command installs only the core: the parser, and reproduce with it, must not need
+    # torch, stable-baselines3, pyyaml, rich or tensorboard. A subprocess with them blocked stands in for that install.
+    import subprocess
+    import sys
+
+    blocked = ("torch", "stable_baselines3", "yaml", "rich", "tensorboard", "rl_zoo3")
+    code = (
+        "import sys\n"
+        f"for name in {blocked!r}: sys.modules[name] = None\n"
+        "from agents.cli import build_parser\n"
+        "args = build_parser().parse_args(['reproduce', '--out', 'x'])\n"
+        "import agents.reproduction.run, agents.evaluation, agents.training, agents.imitation, agents.waypoints\n"
+        "print(args.command)\n"
+    )
+    finished = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert finished.returncode == 0, finished.stderr[-2000:]
+    assert finished.stdout.strip().endswith("reproduce")
