@@ -46,7 +46,6 @@ the saved data, a collection cut short starts its round again.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,7 +58,7 @@ from tqdm.auto import tqdm
 
 from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
-from agents.training import _write_json, library_versions, make_training_env, save_model, validation_record
+from agents.training import _write_json, make_training_env, open_run_folder, save_model, validation_record
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
 from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy
@@ -343,20 +342,9 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
         "hyperparams": entry,
     }
     out = spec.out
-    out.mkdir(parents=True, exist_ok=True)
+    open_run_folder(out, document, ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams"))
     checkpoint = out / "checkpoint"
     state_path = checkpoint / "state.json"
-    if (out / "config.json").is_file():
-        saved = json.loads((out / "config.json").read_text())
-        different = [
-            k for k in ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams") if saved.get(k) != document[k]
-        ]
-        if different:
-            raise ValueError(
-                f"{out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
-            )
-    else:
-        _write_json(out / "config.json", {**document, "versions": library_versions(), "command": sys.argv})
 
     env_kwargs = dict(config.env_kwargs or {})
     write_agent_card(out, "ppo", spec.env_id, None, env_kwargs)

@@ -42,7 +42,7 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -70,6 +70,19 @@ SB3_RUNS = {
 }
 #: Runs that start from another run's policy (``init``), e.g. PPO fine-tuning the DAgger learner.
 INIT_RUNS = ("ppo_from_dagger",)
+#: What a rerun must share with the run in its folder to resume it.
+COMPARED_KEYS = (
+    "algo",
+    "env_id",
+    "seed",
+    "steps",
+    "n_envs",
+    "safety_filter",
+    "eval_freq",
+    "eval_episodes",
+    "hyperparams",
+    "init",
+)
 #: Largest run seed whose training scenes stay inside ``TRAINING_SEEDS``.
 MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
 #: Restarts a run may have before its env seeds would reach the next run seed's.
@@ -172,6 +185,27 @@ def _write_json(path: Path, document: Any) -> None:
     os.replace(partial, path)
 
 
+def open_run_folder(out: Path, document: dict[str, Any], compared: Sequence[str]) -> None:
+    """Create ``out`` and write its ``config.json`` (``document``, the library versions, the command), or, when a run
+    is there already, check that its config agrees with ``document`` on every key of ``compared``.
+
+    Raises:
+        ValueError: If ``out`` holds a run that differs on one of them: resuming would mix two runs.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "config.json"
+    if not path.is_file():
+        _write_json(path, {**document, "versions": library_versions(), "command": sys.argv})
+        return
+    saved = json.loads(path.read_text())
+    # Compared as JSON, so that a tuple and the list it was saved as, or a Path and its string, agree.
+    different = [key for key in compared if json.loads(json.dumps(document[key], default=str)) != saved.get(key)]
+    if different:
+        raise ValueError(
+            f"{out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
+        )
+
+
 def save_model(model: Any, path: Path) -> None:
     """``model.save(path)`` by way of a partial file, so that a kill mid-save leaves the old zip whole."""
     partial = path.with_name(path.stem + ".partial.zip")
@@ -249,15 +283,6 @@ class Run:
         self._eval_env: gym.Env[Any, Any] | None = None
 
     # --- the folder -------------------------------------------------------------------------
-    def _check_config(self) -> None:
-        saved = json.loads((self.out / "config.json").read_text())
-        keys = ("algo", "env_id", "seed", "steps", "n_envs", "safety_filter", "eval_freq", "eval_episodes", "hyperparams", "init")
-        different = [key for key in keys if json.loads(json.dumps(self.document[key], default=str)) != saved.get(key)]
-        if different:
-            raise ValueError(
-                f"{self.out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
-            )
-
     def _load_state(self) -> dict[str, Any] | None:
         state_path = self.checkpoint / "state.json"
         if not state_path.is_file():
@@ -362,10 +387,19 @@ class Run:
         import torch
 
         torch.set_num_threads(self.spec.torch_threads)
-        self.out.mkdir(parents=True, exist_ok=True)
-        config_file = self.out / "config.json"
-        if config_file.is_file():
-            self._check_config()
+        compared = (
+            "algo",
+            "env_id",
+            "seed",
+            "steps",
+            "n_envs",
+            "safety_filter",
+            "eval_freq",
+            "eval_episodes",
+            "hyperparams",
+            "init",
+        )
+        open_run_folder(self.out, self.document, compared)
         state = self._load_state()
         if state is not None:
             all_metrics = json.loads((self.out / "metrics.json").read_text())
@@ -373,8 +407,6 @@ class Run:
             self.best = tuple(state["best"]) if state["best"] is not None else None  # type: ignore[assignment]
             self.start_steps, self.wall_s = int(state["timesteps"]), float(state["wall_s"])
             self.restarts = int(state["restarts"]) + 1
-        else:
-            _write_json(config_file, {**self.document, "versions": library_versions(), "command": sys.argv})
         if (self.out / "model.zip").is_file() and state is not None and self.start_steps >= self.steps:
             return self._result()
         write_agent_card(self.out, self.document["algorithm"], self.spec.env_id, self.hyper.env_wrapper, self.hyper.env_kwargs)

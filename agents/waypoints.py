@@ -35,8 +35,6 @@ The direct route is taken unless a waypoint scores higher.
 
 from __future__ import annotations
 
-import json
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -48,7 +46,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
-from agents.training import _write_json, library_versions, make_training_env, validation_record
+from agents.training import _write_json, make_training_env, open_run_folder, validation_record
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
 from controllers.controller import Controller
@@ -350,19 +348,8 @@ def train_waypoints(
     path = config_file if config_file is not None else config_path("waypoint")
     entry = read_entry(path, env_id)
     config = WaypointConfig.from_entry(entry)
-    out.mkdir(parents=True, exist_ok=True)
     document = {"algo": "waypoint", "env_id": env_id, "seed": seed, "eval_episodes": eval_episodes, "hyperparams": entry}
-    if (out / "config.json").is_file():
-        saved = json.loads((out / "config.json").read_text())
-        different = [key for key in document if saved.get(key) != document[key]]
-        if different:
-            raise ValueError(
-                f"{out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
-            )
-    else:
-        _write_json(
-            out / "config.json", {**document, "config_file": str(path), "versions": library_versions(), "command": sys.argv}
-        )
+    open_run_folder(out, {**document, "config_file": str(path)}, tuple(document))
     env = make_training_env(env_id, {}, None, False)
     policy = ControllerPolicy(env, "newton", lookahead=config.n_candidates, gains=config.gains, seed=seed)
     scene_rng = np.random.default_rng([seed, 9])
@@ -382,7 +369,7 @@ def train_waypoints(
             for scene_seed in seeds:
                 env.reset(seed=int(scene_seed))
                 base: Any = env.unwrapped
-                field = _expert_field(base.field, policy)
+                field = policy.expert_field(base.field)
                 q0 = base.joint_angles
                 result = route_outcomes(policy, field, q0, config.n_candidates)
                 scenes.append(np.repeat(scene_features(field, q0, config.obstacle_slots)[None], len(result["reached"]), 0))
@@ -446,9 +433,3 @@ def _start_positions(env: Any, scenes: NDArray[np.float32]) -> NDArray[np.float6
     unique, inverse = np.unique(starts, axis=0, return_inverse=True)
     positions = np.array([forward_kinematics(chain, q).ee_position for q in unique])
     return positions[inverse.reshape(-1)]
-
-
-def _expert_field(field: PotentialField, policy: ControllerPolicy) -> PotentialField:
-    import dataclasses
-
-    return field if field.params == policy.potential_params else dataclasses.replace(field, params=policy.potential_params)

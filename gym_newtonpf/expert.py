@@ -109,6 +109,11 @@ def expert_potential_params(gains: str | PotentialParams, env_params: PotentialP
     raise ValueError(f"gains must be one of {EXPERT_GAINS} or PotentialParams, got {gains!r}")
 
 
+def with_params(field: PotentialField, params: PotentialParams) -> PotentialField:
+    """``field``'s arm, goal and obstacles under ``params`` (``field`` itself when they agree)."""
+    return field if field.params == params else dataclasses.replace(field, params=params)
+
+
 #: Step sizes of the built-in experts. Far from the goal all three propose steps larger
 #: than the action bound and are limited by it alike; near the goal Newton's full step
 #: (alpha = 1) converges in a few ticks, and the first-order methods get the alpha
@@ -209,6 +214,10 @@ class ControllerPolicy:
         """The controller as it acts on ``field``: the method, bounded to one tick and damped."""
         return BoundedController(make_expert_controller(self.method, field, self.step_size), self.max_joint_step, DAMPER_FRACTION)
 
+    def expert_field(self, field: PotentialField) -> PotentialField:
+        """``field``'s scene with the expert's potential parameters (``field`` itself when they agree)."""
+        return with_params(field, self.potential_params)
+
     def _current_scenes(self) -> tuple[list[PotentialField], list[int]]:
         if self._vectorised:
             return list(self.env.get_attr("field")), [int(count) for count in self.env.get_attr("episode_count")]
@@ -267,8 +276,7 @@ class ControllerPolicy:
             episode = self._episodes[index]
             if episode is None or episode.count != count:
                 # A new episode: a fresh controller, so no momentum or route carries over.
-                if field.params != self.potential_params:
-                    field = dataclasses.replace(field, params=self.potential_params)
+                field = self.expert_field(field)
                 controller, route = self._plan(field, q, self.horizon)
                 episode = self._episodes[index] = _Episode(count, controller, route)
             elif self.replan and episode.off_course(q):
@@ -343,7 +351,7 @@ def reactive_labels(
             if not isinstance(field, PotentialField):
                 raise ValueError(f"fields must hold PotentialField objects, got {type(field).__name__}")
             params = expert_potential_params(gains, field.params)
-            expert_fields[id(field)] = field if params == field.params else dataclasses.replace(field, params=params)
+            expert_fields[id(field)] = with_params(field, params)
     steps = bounded_newton_steps(
         [expert_fields[id(field)] for field in fields],
         q,

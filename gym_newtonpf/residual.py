@@ -34,9 +34,9 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from controllers._validation import check_in_range
-from controllers.damper import compute_damper_scale
 from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, reactive_labels
 from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.safety_filter import damper_scale
 
 #: A damper scale above ``1 - DAMPER_ROUNDING`` counts as 1: the float32 rounding of an action (about 6e-8), not a cut.
 DAMPER_ROUNDING = 1e-6
@@ -90,8 +90,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         combined = np.clip(self._base + self.scale * correction, -1.0, 1.0)
         # The damper at the configuration the expert saw (the observation's), so that with r = 0 it finds the
         # expert's already damped action allowed; a cut by less than DAMPER_ROUNDING is rounding, not a cut.
-        step = base.chain.stop_at_limits(self._q, combined * base.max_joint_step)
-        scale = compute_damper_scale(base.field, self._q, step, DAMPER_FRACTION)  # type: ignore[arg-type]
+        scale = damper_scale(base, self._q, combined, DAMPER_FRACTION)
         scale = 1.0 if scale > 1.0 - DAMPER_ROUNDING else scale
         filtered = (combined * scale).astype(np.float32)
         spent = time.perf_counter() - start

@@ -33,6 +33,18 @@ from gym_newtonpf.expert import DAMPER_FRACTION
 from gym_newtonpf.reach_env import ReachEnv
 
 
+def damper_scale(base: ReachEnv, q: NDArray[np.float64], command: NDArray[np.float64], fraction: float) -> float:
+    """The damper's scale :math:`s \\in [0, 1]` for the action ``command`` (in [-1, 1]) from ``q`` [rad] in ``base``.
+
+    As the expert's :class:`~controllers.bounded.BoundedController` does, it judges the
+    motion the arm will make: each joint that would pass its limit stopped there.
+    """
+    if base.field is None:
+        raise RuntimeError("call reset() before step()")
+    step = base.chain.stop_at_limits(q, command * base.max_joint_step)
+    return compute_damper_scale(base.field, q, step, fraction)
+
+
 class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32]]):
     """Scale every action by the velocity damper before the env takes it.
 
@@ -57,10 +69,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         if base.field is None:
             raise RuntimeError("call reset() before step()")
         command = base.check_action(action)
-        q = base.joint_angles
-        # As the expert's BoundedController does: judge the motion the arm will make, each joint stopped at its limit.
-        step = base.chain.stop_at_limits(q, command * base.max_joint_step)
-        scale = compute_damper_scale(base.field, q, step, self.fraction)
+        scale = damper_scale(base, base.joint_angles, command, self.fraction)
         filtered = action if scale == 1.0 else (command * scale).astype(np.float32)
         return filtered, scale
 

@@ -1,8 +1,14 @@
-"""Shared helpers: random chains and scenes, and central finite differences."""
+"""Shared helpers: random chains and scenes, central finite differences, and killing a run mid-training."""
 
 from __future__ import annotations
 
+import json
+import signal
+import subprocess
+import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -64,3 +70,24 @@ def _sb3_logs_in_a_temporary_folder(tmp_path_factory: pytest.TempPathFactory) ->
     import os
 
     os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3_logs"))
+
+
+def kill_when_checkpointed(
+    command: list[str], state: Path, ready: Callable[[dict[str, Any]], bool], timeout_s: float
+) -> dict[str, Any]:
+    """Start ``command``, SIGKILL it once its checkpoint ``state`` (a JSON file) satisfies ``ready``; that state.
+
+    Fails the test if the run ends on its own first, or if the checkpoint is not ready within ``timeout_s``.
+    """
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and process.poll() is None:
+        if state.is_file() and ready(json.loads(state.read_text())):
+            break
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    saved: dict[str, Any] = json.loads(state.read_text())
+    assert ready(saved), f"the checkpoint was not ready within {timeout_s} s: {saved}"
+    return saved

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +15,7 @@ from agents.imitation import HELDOUT_SHARE, Dataset, ImitationConfig, ImitationS
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
 from agents.training import make_training_env
+from conftest import kill_when_checkpointed
 from gym_newtonpf.expert import ControllerPolicy
 
 ENV_ID = "NewtonPF/PlanarReachEasy-v1"
@@ -110,17 +109,8 @@ def test_a_killed_dagger_run_resumes_and_keeps_its_finished_rounds(tmp_path: Pat
     out = tmp_path / "run"
     command = [sys.executable, "-m", "agents.cli", "train", "--algo", "dagger", "--env", ENV_ID, "--config", str(config)]
     command += ["--eval-episodes", "1", "--out", str(out), "--quiet"]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = out / "checkpoint" / "state.json"
-    deadline = time.monotonic() + 180
-    while time.monotonic() < deadline and process.poll() is None:
-        if state.is_file() and json.loads(state.read_text())["rounds"] >= 2:
-            break
-        time.sleep(0.05)
-    assert process.poll() is None, "the run ended before it could be killed"
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    saved = json.loads(state.read_text())
+    saved = kill_when_checkpointed(command, state, lambda checkpoint: checkpoint["rounds"] >= 2, timeout_s=180)
     finished = json.loads((out / "metrics.json").read_text())[: saved["rounds"]]
     assert not (out / "model.zip").exists()
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +16,7 @@ from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
 from agents.training import INIT_RUNS, SB3_RUNS, RunSpec, resolve_run, train
 from agents.zoo_config import CONFIG_DIR, read_entry, resolve
+from conftest import kill_when_checkpointed
 from gym_newtonpf import ENV_IDS
 
 RANDOM_IDS = [env_id for env_id in ENV_IDS if "Test" not in env_id]
@@ -153,17 +152,8 @@ def test_a_killed_run_resumes_and_loses_nothing_it_had_finished(tmp_path: Path) 
     out = tmp_path / "run"
     command = [sys.executable, "-m", "agents.cli", "train", "--algo", "sac", "--env", env_id, "--config", str(config)]
     command += ["--steps", "1200", "--eval-freq", "200", "--eval-episodes", "1", "--out", str(out), "--quiet"]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = out / "checkpoint" / "state.json"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and process.poll() is None:
-        if state.is_file() and json.loads(state.read_text())["timesteps"] >= 400:
-            break
-        time.sleep(0.05)
-    assert process.poll() is None, "the run ended before it could be killed"
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    saved = json.loads(state.read_text())
+    saved = kill_when_checkpointed(command, state, lambda checkpoint: checkpoint["timesteps"] >= 400, timeout_s=120)
     finished = json.loads((out / "metrics.json").read_text())[: saved["metrics"]]
     assert saved["timesteps"] < 1200 and not (out / "model.zip").exists()
     assert (out / "checkpoint" / "replay_buffer.pkl").is_file()
