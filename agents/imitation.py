@@ -1,4 +1,4 @@
-"""Imitation of the Newton expert: behaviour cloning (BC) and DAgger, on an SB3 policy.
+r"""Imitation of the Newton expert: behaviour cloning (BC) and DAgger, on an SB3 policy.
 
 Written here, small, rather than taken from the ``imitation`` package (the usual
 home of BC and DAgger for SB3): it pins gymnasium 0.29 and stable-baselines3 2.2,
@@ -29,6 +29,18 @@ for the chosen waypoint until the visited end effector comes within 0.1 m of it
 so a function of the scene, the start and the states visited so far, never of
 what the learner will do next. Replanning is off because the learner leaves the
 expert's predicted path at once, and a plan per label costs 5 to 20 ms.
+
+**The damper as a loss** (``safety_weight`` :math:`w > 0`). The expert never
+closes a gap fast: its damper keeps every first-order closing :math:`r_i^\top
+\Delta q` of link :math:`i`'s nearest gap :math:`c_i` within :math:`\eta c_i`
+(:func:`~controllers.damper.compute_gap_rows`). Least squares alone does not
+know that an error towards an obstacle costs more than one away from it, and
+a learner that fits the actions well still crashes (see the README's runs). So
+each visited state also stores :math:`(c_i, r_i)`, and the fit adds
+:math:`w` times the mean over links of :math:`(1 - s_i)^2`, with :math:`s_i =
+\min(1, \eta c_i / (r_i^\top \Delta q_{max} \hat a))` the damper's scale for the
+learner's action :math:`\hat a`: zero for any action the damper would let
+through, so the expert's own labels never pay it.
 
 **Model selection** uses the validation scenes after every round
 (``best_model.zip``); the data come from training scenes, drawn from
@@ -61,16 +73,19 @@ from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
 from agents.training import _write_json, make_training_env, open_run_folder, save_model, validation_record
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
-from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy
+from controllers.damper import compute_gap_rows
+from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy
 
 IMITATION_RUNS = ("bc", "dagger")
+#: Gap stored for a link without obstacles [m]: far beyond any scene, so that the damper loss ignores it.
+NO_OBSTACLE_GAP = 1e3
 #: Share of the first round's expert episodes held out of the fit.
 HELDOUT_SHARE = 0.1
 
 
 @dataclass(frozen=True)
 class ImitationConfig:
-    """An imitation run's settings (one env's entry of ``agents/configs/bc.yml`` or ``dagger.yml``).
+    r"""An imitation run's settings (one env's entry of ``agents/configs/bc.yml`` or ``dagger.yml``).
 
     Attributes:
         n_timesteps: Env steps in all, expert and learner together.
@@ -83,6 +98,7 @@ class ImitationConfig:
         expert_lookahead: The labelling expert's waypoints (0: reactive).
         expert_gains: The labelling expert's gains (``"margin"`` or ``"paper"``).
         env_kwargs: ``gym.make`` keyword arguments (e.g. ``{"obstacle_slots": 16}``).
+        safety_weight: :math:`w \ge 0` of the damper loss (module docstring); 0 fits the actions alone.
     """
 
     n_timesteps: int
@@ -95,6 +111,7 @@ class ImitationConfig:
     expert_lookahead: int = DEFAULT_LOOKAHEAD
     expert_gains: str = DEFAULT_GAINS
     env_kwargs: Any = None
+    safety_weight: float = 0.0
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
@@ -119,6 +136,8 @@ class ImitationConfig:
         check_positive_int("epochs", config.epochs)
         check_positive_int("batch_size", config.batch_size)
         check_positive_int("expert_lookahead", config.expert_lookahead, minimum=0)
+        if not config.safety_weight >= 0.0:
+            raise ValueError(f"safety_weight must be >= 0, got {config.safety_weight}")
         if algo == "dagger":
             check_positive_int("round_timesteps", config.round_timesteps)
         if config.demo_timesteps > config.n_timesteps:
@@ -127,21 +146,36 @@ class ImitationConfig:
 
 
 class Dataset:
-    """Observation-action pairs, growing round by round; saved as one ``.npz``."""
+    """Observation-action pairs, growing round by round, with optional per-state extras; saved as one ``.npz``."""
 
     def __init__(self) -> None:
         self.observations: dict[str, list[NDArray[np.float32]]] = {}
         self.actions: list[NDArray[np.float32]] = []
         self.episode_ids: list[int] = []
+        #: Per-state arrays beside the observation (the damper loss's ``gaps`` and ``rows``).
+        self.extras: dict[str, list[NDArray[np.float32]]] = {}
 
     def __len__(self) -> int:
         return len(self.actions)
 
-    def add(self, observation: dict[str, NDArray[np.float32]], action: NDArray[np.float32], episode: int) -> None:
+    def add(
+        self,
+        observation: dict[str, NDArray[np.float32]],
+        action: NDArray[np.float32],
+        episode: int,
+        extras: dict[str, NDArray[np.float64]] | None = None,
+    ) -> None:
         for key, value in observation.items():
             self.observations.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
         self.actions.append(np.asarray(action, dtype=np.float32))
         self.episode_ids.append(episode)
+        for key, extra in (extras or {}).items():
+            self.extras.setdefault(key, []).append(np.asarray(extra, dtype=np.float32))
+
+    def extra_arrays(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray[np.float32]]:
+        """``{key: (N, ...)}`` of the extras, optionally only where ``mask``."""
+        arrays = {key: np.stack(values) for key, values in self.extras.items()}
+        return arrays if mask is None else {key: value[mask] for key, value in arrays.items()}
 
     def arrays(self, mask: NDArray[np.bool_] | None = None) -> tuple[dict[str, NDArray[np.float32]], NDArray[np.float32]]:
         """``({key: (N, ...)}, (N, n))``, optionally only where ``mask``."""
@@ -156,6 +190,7 @@ class Dataset:
         partial = path.with_name(path.name + ".partial.npz")
         arrays: dict[str, Any] = {"actions": actions, "episode_ids": np.array(self.episode_ids)}
         arrays.update({f"obs_{key}": value for key, value in observations.items()})
+        arrays.update({f"extra_{key}": value for key, value in self.extra_arrays().items()})
         np.savez_compressed(partial, **arrays)
         partial.replace(path)
 
@@ -166,8 +201,10 @@ class Dataset:
         with np.load(path) as archive:
             keys = [name[4:] for name in archive.files if name.startswith("obs_")]
             observations = {key: archive[f"obs_{key}"][:size] for key in keys}
+            extras = {name[6:]: archive[name][:size] for name in archive.files if name.startswith("extra_")}
             actions, episodes = archive["actions"][:size], archive["episode_ids"][:size]
         dataset.observations = {key: list(value) for key, value in observations.items()}
+        dataset.extras = {key: list(value) for key, value in extras.items()}
         dataset.actions, dataset.episode_ids = list(actions), [int(e) for e in episodes]
         return dataset
 
@@ -181,19 +218,29 @@ def collect(
     dataset: Dataset,
     first_episode: int,
     progress: Any = None,
+    gap_rows: bool = False,
 ) -> tuple[int, int]:
     """Episodes from ``seeds`` until ``budget`` env steps: ``learner`` acts (the expert if ``None``), the expert labels.
+
+    With ``gap_rows``, every state also stores its ``gaps`` and ``rows``
+    (:func:`~controllers.damper.compute_gap_rows` at the observed configuration), for the damper loss.
 
     Returns:
         The env steps taken and the episodes run (the last episode finishes even past the budget).
     """
+    base: Any = env.unwrapped
     steps = episodes = 0
     while steps < budget:
         observation, _ = env.reset(seed=int(next(seeds)))
         while True:
             label, _ = labeller.predict(observation)
             action = label if learner is None else learner.predict(observation, deterministic=True)[0]
-            dataset.add(observation, label, first_episode + episodes)
+            extras = None
+            if gap_rows:
+                q = np.asarray(observation["observation"][: base.chain.n_joints], dtype=np.float64)
+                gaps, rows = compute_gap_rows(base.field, q)
+                extras = {"gaps": np.minimum(gaps, NO_OBSTACLE_GAP), "rows": rows}
+            dataset.add(observation, label, first_episode + episodes, extras)
             observation, _, terminated, truncated, _ = env.step(np.asarray(action, dtype=np.float32))
             steps += 1
             if progress is not None:
@@ -222,8 +269,13 @@ def fit(
     epochs: int,
     batch_size: int,
     seed: int,
+    damper: DamperLoss | None = None,
 ) -> float:
-    """``epochs`` passes of least squares of the policy's mean action on ``actions``; the last epoch's mean loss."""
+    """``epochs`` passes of least squares of the policy's mean action on ``actions``, plus ``damper``'s loss if given.
+
+    Returns:
+        The last epoch's mean loss.
+    """
     import torch
 
     policy = model.policy
@@ -231,6 +283,8 @@ def fit(
     generator = np.random.default_rng(seed)
     target_all = torch.as_tensor(actions)
     tensors = {key: torch.as_tensor(value) for key, value in observations.items()}
+    if damper is not None:
+        gaps_all, rows_all = torch.as_tensor(damper.gaps), torch.as_tensor(damper.rows)
     loss_sum, batches = 0.0, 0
     for _ in range(epochs):
         order = torch.as_tensor(generator.permutation(len(actions)))
@@ -239,12 +293,44 @@ def fit(
             index = order[start : start + batch_size]
             mean = _policy_mean(policy, {key: value[index] for key, value in tensors.items()})
             loss = torch.nn.functional.mse_loss(mean, target_all[index])
+            if damper is not None:
+                loss = loss + damper.weight * damper.penalty(mean, gaps_all[index], rows_all[index])
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
             loss_sum, batches = loss_sum + loss.item(), batches + 1
     policy.set_training_mode(False)
     return loss_sum / max(batches, 1)
+
+
+@dataclass(frozen=True)
+class DamperLoss:
+    r"""The damper loss of the module docstring over a data set.
+
+    Attributes:
+        gaps: ``(N, n)`` every link's nearest gap [m].
+        rows: ``(N, n, n)`` their first-order closing per joint [m/rad].
+        weight: :math:`w`.
+        fraction: The damper's :math:`\eta`.
+        max_joint_step: The env's action unit [rad].
+    """
+
+    gaps: NDArray[np.float32]
+    rows: NDArray[np.float32]
+    weight: float
+    fraction: float
+    max_joint_step: float
+
+    def penalty(self, mean: Any, gaps: Any, rows: Any) -> Any:
+        """Mean over the batch and the links of :math:`(1 - s_i)^2` for the ``(B, n)`` actions ``mean`` (torch)."""
+        import torch
+
+        action = torch.clamp(mean, -1.0, 1.0)  # SB3 clips the acted action to the box
+        closing = torch.einsum("bij,bj->bi", rows, action) * self.max_joint_step
+        allowed = self.fraction * torch.clamp(gaps, min=0.0)
+        # 1 - s = 1 - allowed / closing where the step closes faster than allowed, else 0.
+        excess = torch.relu(closing - allowed) / torch.clamp(closing, min=1e-12)
+        return (excess * excess).mean()
 
 
 def set_input_statistics(model: Any, observations: dict[str, NDArray[np.float32]]) -> None:
@@ -388,7 +474,9 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
                     break
                 round_budget = min(config.demo_timesteps if first else config.round_timesteps, budget - state["steps"])
                 learner = None if first else model
-                steps, episodes = collect(env, labeller, learner, seeds, round_budget, dataset, state["episodes"], bar)
+                steps, episodes = collect(
+                    env, labeller, learner, seeds, round_budget, dataset, state["episodes"], bar, config.safety_weight > 0.0
+                )
                 state["steps"] += steps
                 state["episodes"] += episodes
                 state["seeds_drawn"] += episodes
@@ -405,7 +493,14 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             train_obs, train_actions = dataset.arrays(~heldout)
             if state["rounds"] == 0:
                 set_input_statistics(model, train_obs)
-            loss = fit(model, optimizer, train_obs, train_actions, config.epochs, config.batch_size, spec.seed + state["rounds"])
+            damper = None
+            if config.safety_weight > 0.0:
+                extras = dataset.extra_arrays(~heldout)
+                base: Any = env.unwrapped
+                damper = DamperLoss(extras["gaps"], extras["rows"], config.safety_weight, DAMPER_FRACTION, base.max_joint_step)
+            loss = fit(
+                model, optimizer, train_obs, train_actions, config.epochs, config.batch_size, spec.seed + state["rounds"], damper
+            )
             held_obs, held_actions = dataset.arrays(heldout)
             record = {
                 "round": state["rounds"],

@@ -29,6 +29,17 @@ CHECK_EPISODES = 40
 MAX_MODEL_BYTES = 5 * 1024 * 1024
 
 
+def _portable_command(argv: list[str] | None, name: str) -> str | None:
+    """The run's ``newtonpf`` command with its ``--out`` (a path on the machine that trained it) as ``runs/NAME``."""
+    if not argv:
+        return None
+    words = ["newtonpf", *argv[1:]]
+    for index, word in enumerate(words[:-1]):
+        if word == "--out":
+            words[index + 1] = f"runs/{name}"
+    return " ".join(words)
+
+
 def _run_wall_time(run: Path) -> float | None:
     state = run / "checkpoint" / "state.json"
     if state.is_file():
@@ -69,7 +80,7 @@ def package_agent(
         "algo": config["algo"],
         "env_id": config["env_id"],
         "seed": config["seed"],
-        "command": " ".join(["newtonpf", *config.get("command", [])[1:]]) if config.get("command") else None,
+        "command": _portable_command(config.get("command"), name),
         "budget": _budget(config),
         "wall_s": _run_wall_time(run),
         "safety_filter": bool(summary.get("safety_filter", False)),

@@ -34,7 +34,7 @@ CHUNK = 128
 
 @jit
 def bounded_newton_steps_kernel(  # type: ignore[no-untyped-def]
-    qs, model, kinds, settings, step_size, max_damping, singular_threshold, max_joint_step, low, high, rho0, fraction
+    qs, model, kinds, settings, step_size, max_damping, singular_threshold, max_joint_step, low, high, rho0, fraction, radii
 ):
     """``(m, n)`` bounded, limit-stopped, damped Newton steps from the rows of ``qs``, all on one scene."""
     m, n = qs.shape
@@ -57,7 +57,7 @@ def bounded_newton_steps_kernel(  # type: ignore[no-untyped-def]
         if outside:
             for j in range(n):
                 step[j] = min(max(q[j] + step[j], low[j]), high[j]) - q[j]
-        steps[b] = step * damper_scale_kernel(q, step, model, kinds, rho0, fraction)
+        steps[b] = step * damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii)
     return steps
 
 
@@ -126,6 +126,7 @@ def bounded_newton_steps(
             np.ascontiguousarray(limits[:, 1]),
             field.params.obstacles.rho0,
             damper_fraction,
+            field.chain.sweep_radii,
         )
 
     # Work in chunks, so that one scene with many states also keeps every thread busy.

@@ -24,6 +24,7 @@ and every link lies in the :math:`xy` plane; :func:`planar_arm` builds it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -110,6 +111,24 @@ class SerialChain:
     def n_joints(self) -> int:
         """Number of revolute joints, which is also the number of links."""
         return int(self.joint_positions.shape[0])
+
+    @cached_property
+    def sweep_radii(self) -> NDArray[np.float64]:
+        r"""``(n, n)`` bounds :math:`R_{ji}` [m] on the distance from joint :math:`j` to any point of link :math:`i \ge j`.
+
+        Valid for every configuration: the chain's offsets between joints :math:`j`
+        and :math:`i` plus link :math:`i`'s extent, which bounds any folding in
+        between. Entries with :math:`i < j` are zero (joint :math:`j` does not move link :math:`i`).
+        :mod:`controllers.sweep` certifies motions with them; computed once per chain.
+        """
+        offsets = np.linalg.norm(self.joint_positions, axis=1)  # |o_k - o_{k-1}|, whatever the angles
+        extents = np.linalg.norm(self.link_segments, axis=2).max(axis=1) + self.link_radii
+        n = self.n_joints
+        radii = np.zeros((n, n))
+        for j in range(n):
+            for i in range(j, n):
+                radii[j, i] = offsets[j + 1 : i + 1].sum() + extents[i]
+        return freeze(radii)
 
     @property
     def link_lengths(self) -> NDArray[np.float64]:

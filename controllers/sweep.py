@@ -40,18 +40,9 @@ MAX_SAMPLES = 10_000
 def compute_sweep_radii(chain: SerialChain) -> NDArray[np.float64]:
     r"""``(n, n)`` bounds :math:`R_{ji}` [m] on the distance from joint :math:`j` to any point of link :math:`i \ge j`.
 
-    Valid for every configuration: the chain's offsets between joints :math:`j`
-    and :math:`i` plus link :math:`i`'s extent, which bounds any folding in
-    between. Entries with :math:`i < j` are zero (joint :math:`j` does not move link :math:`i`).
+    The chain's :attr:`~controllers.chain.SerialChain.sweep_radii`, computed once per chain.
     """
-    offsets = np.linalg.norm(chain.joint_positions, axis=1)  # |o_k - o_{k-1}|, whatever the angles
-    extents = np.linalg.norm(chain.link_segments, axis=2).max(axis=1) + chain.link_radii
-    n = chain.n_joints
-    radii = np.zeros((n, n))
-    for j in range(n):
-        for i in range(j, n):
-            radii[j, i] = offsets[j + 1 : i + 1].sum() + extents[i]
-    return radii
+    return chain.sweep_radii
 
 
 @jit

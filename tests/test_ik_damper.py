@@ -7,10 +7,13 @@ import pytest
 
 from conftest import random_chain
 from controllers import DampingParams, NewtonController, PotentialField, forward_kinematics, planar_arm
-from controllers.damper import compute_damper_scale
+from controllers.damper import compute_damper_scale, compute_gap_rows
 from controllers.ik import solve_ik
 from controllers.kinematics import compute_ee_jacobian
 from controllers.paper import PAPER_SETUP, TEST2
+from controllers.potentials.params import PotentialParams
+from controllers.shapes import Sphere
+from controllers.sweep import compute_sweep_radii, find_sweep_entry
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -82,3 +85,40 @@ def test_nearest_obstacles_agree_with_the_distance_matrix(rng: np.random.Generat
     empty = PotentialField(field.chain, field.goal).compute_nearest_obstacles(q)
     assert np.all(np.isinf(empty.distance)) and np.all(empty.offset == 0.0)
     assert compute_ee_jacobian(field.chain, forward_kinematics(field.chain, q)).shape == (3, 15)
+
+
+def test_damper_stops_a_sideways_step_whose_curvature_would_cross_a_tiny_gap() -> None:
+    # Two 1 m links bent at a right angle: link 0 up to the elbow (0, 1), link 1 west from it. A sphere sits
+    # right above the elbow, 1 um outside its zone. Turning the base by -0.02 rad moves the elbow sideways
+    # (no first-order approach, so the first-order bound passes the step whole), but tilts link 1 up: at
+    # x = 0 it rises by (1 / cos 0.02 - 1) m = 0.2 mm, through the 1 um gap.
+    chain = planar_arm(2, link_length=1.0)
+    rho0 = PotentialParams().obstacles.rho0
+    gap = 1e-6
+    radius = 0.1
+    field = PotentialField(chain, np.array([0.5, 0.5, 0.0]), (Sphere(np.array([0.0, 1.0 + rho0 + gap + radius, 0.0]), radius),))
+    q = np.array([0.0, np.pi / 2])
+    step = np.array([-0.02, 0.0])
+    assert field.evaluate(q).min_clearance == pytest.approx(gap, abs=1e-12)
+    assert np.all(gap_closing(field, q, step) <= 1e-9)  # only the curvature closes it
+    radii = compute_sweep_radii(chain)
+    assert find_sweep_entry(field, q, step, radii) is not None  # the whole step would enter the zone
+    scale = compute_damper_scale(field, q, step, 0.5)
+    assert 0.0 < scale < 1.0
+    assert find_sweep_entry(field, q, scale * step, radii) is None
+    # Away from contact the certificate changes nothing: the same step with the sphere 1 cm off passes whole.
+    far = PotentialField(chain, field.goal, (Sphere(np.array([0.0, 1.0 + rho0 + 0.01 + radius, 0.0]), radius),))
+    assert compute_damper_scale(far, q, step, 0.5) == 1.0
+
+
+def test_gap_rows_give_every_links_nearest_gap_and_its_first_order_closing(rng: np.random.Generator) -> None:
+    field = PAPER_SETUP.make_field(TEST2)
+    rho0 = field.params.obstacles.rho0
+    for _ in range(5):
+        q = rng.normal(scale=0.1, size=15)
+        gaps, rows = compute_gap_rows(field, q)
+        np.testing.assert_allclose(gaps, field.compute_nearest_obstacles(q).distance - rho0, atol=1e-12)
+        step = rng.normal(scale=0.05, size=15)
+        nearest = np.argmin(field.compute_obstacle_distances(q), axis=1)
+        closing = gap_closing(field, q, step)[np.arange(15), nearest]
+        np.testing.assert_allclose(rows @ step, closing, atol=1e-6)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -11,12 +12,21 @@ import numpy as np
 import pytest
 import yaml
 
-from agents.imitation import HELDOUT_SHARE, Dataset, ImitationConfig, ImitationSpec, on_policy_rmse, train_imitation
+from agents.imitation import (
+    HELDOUT_SHARE,
+    DamperLoss,
+    Dataset,
+    ImitationConfig,
+    ImitationSpec,
+    collect,
+    on_policy_rmse,
+    train_imitation,
+)
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
 from agents.training import make_training_env
 from conftest import kill_when_checkpointed
-from gym_newtonpf.expert import ControllerPolicy
+from gym_newtonpf.expert import DAMPER_FRACTION, ControllerPolicy
 
 ENV_ID = "NewtonPF/PlanarReachEasy-v1"
 SMALL_NET = "dict(net_arch=dict(pi=[128, 128], vf=[64]), log_std_init=-2.0)"
@@ -30,9 +40,9 @@ def write_config(tmp_path: Path, algo: str, **entry: object) -> Path:
     return path
 
 
-@pytest.mark.parametrize("algo", ["bc", "dagger"])
-def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: str) -> None:
-    entry: dict[str, object] = {"n_timesteps": 900, "epochs": 2}
+@pytest.mark.parametrize(("algo", "safety_weight"), [("bc", 0.0), ("dagger", 0.0), ("dagger", 1.0)])
+def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: str, safety_weight: float) -> None:
+    entry: dict[str, object] = {"n_timesteps": 900, "epochs": 2, "safety_weight": safety_weight}
     if algo == "dagger":
         entry.update(demo_timesteps=500, round_timesteps=200)
     config = write_config(tmp_path, algo, **entry)
@@ -42,6 +52,11 @@ def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: s
     assert (len(metrics) == 1) if algo == "bc" else (len(metrics) >= 2)
     assert metrics[-1]["timesteps"] >= 900 and [r["round"] for r in metrics] == list(range(len(metrics)))
     assert result["final"] == metrics[-1] and 0.0 <= metrics[-1]["success_rate"] <= 1.0
+    with np.load(tmp_path / "run" / "checkpoint" / "dataset.npz") as archive:
+        stored = sorted(name for name in archive.files if name.startswith("extra_"))
+        assert stored == (["extra_gaps", "extra_rows"] if safety_weight else [])
+        if safety_weight:
+            assert archive["extra_rows"].shape == (len(archive["actions"]), 15, 15)
     env = make_training_env(ENV_ID, {}, None, False)
     name, model = load_agent(str(tmp_path / "run" / "model.zip"), env)
     assert name == "ppo"  # saved as a PPO model: PPO can fine-tune it, the evaluator loads it
@@ -63,6 +78,27 @@ def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
     assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1}, "bc").demo_timesteps == 10
     with pytest.raises(ValueError, match="algo must be one of"):
         ImitationSpec("gail", ENV_ID, 0, tmp_path)
+
+
+def test_the_damper_loss_spares_the_experts_actions_and_charges_gap_closing_ones() -> None:
+    import torch
+
+    env = make_training_env("NewtonPF/PlanarReach-v1", {}, None, False)
+    expert = ControllerPolicy(env, "newton", lookahead=0)
+    dataset = Dataset()
+    collect(env, expert, None, itertools.count(VALIDATION_SEED), 400, dataset, 0, gap_rows=True)
+    _, actions = dataset.arrays()
+    extras = dataset.extra_arrays()
+    loss = DamperLoss(extras["gaps"], extras["rows"], 1.0, DAMPER_FRACTION, env.unwrapped.max_joint_step)
+    gaps, rows = torch.as_tensor(extras["gaps"]), torch.as_tensor(extras["rows"])
+    # The expert's own (damped) actions pass: up to float32 rounding of the stored labels.
+    assert float(loss.penalty(torch.as_tensor(actions), gaps, rows)) < 1e-6
+    # Full speed straight into every link's nearest gap: the damper would cut it, so the loss charges it.
+    toward = torch.sign(rows.sum(dim=1))
+    assert float(loss.penalty(toward, gaps, rows)) > 1e-3
+    # Any action that closes no gap costs nothing.
+    assert float(loss.penalty(-toward * 0.0, gaps, rows)) == 0.0
+    env.close()
 
 
 @pytest.mark.slow

@@ -11,7 +11,7 @@ import yaml
 import agents.loading
 from agents.evaluation import evaluate
 from agents.loading import load_agent, pretrained_names
-from agents.pretrained import CHECK_EPISODES, MAX_MODEL_BYTES, package_agent
+from agents.pretrained import CHECK_EPISODES, MAX_MODEL_BYTES, _portable_command, package_agent
 from agents.seeds import TEST_SEED
 from agents.training import RunSpec, train
 
@@ -39,6 +39,12 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
     (tmp_path / "other.json").write_text(json.dumps({**summary, "env_id": "NewtonPF/PlanarReach-v1"}))
     with pytest.raises(ValueError, match="is not an evaluation of an agent on NewtonPF/PlanarReachEasy-v1"):
         package_agent(run, "tiny", tmp_path / "other.json", destination=tmp_path / "pretrained")
+
+
+def test_a_cards_command_retrains_into_runs_name_wherever_the_run_was() -> None:
+    argv = ["/venv/bin/newtonpf", "train", "--algo", "waypoint", "--out", "/work/runs/waypoint_medium_s0_v3", "--quiet"]
+    assert _portable_command(argv, "waypoint-medium") == "newtonpf train --algo waypoint --out runs/waypoint-medium --quiet"
+    assert _portable_command(None, "x") is None
 
 
 @pytest.mark.slow
