@@ -17,6 +17,10 @@ NewtonPF/PlanarReach-v1: &planar
   # A start with sigma = 0.37 of the action range: random actions of the full range crash in 75-100 % of episodes.
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-1.0)"
 
-NewtonPF/PlanarReachEasy-v1: *planar
+# On easy, a tenth of the range (sigma = 0.08): at sigma = 0.37 the exploration noise alone moves the tip about
+# 5 cm per tick, more than twice the 2 cm success radius, and 2.7M steps never reached the goal (README).
+NewtonPF/PlanarReachEasy-v1:
+  <<: *planar
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-2.5)"
 NewtonPF/PlanarReachHard-v1: *planar
 NewtonPF/PlanarReachSparse-v1: *planar
