@@ -11,8 +11,8 @@ scales the whole step (keeping its direction) by the largest :math:`s \le 1` wit
     -s\,\hat n_{ij}^\top J_{ij}\,\Delta q \;\le\; \eta\, c_{ij} \qquad \text{for every pair } (i, j),
 
 so that, to first order, no step closes more than a fraction :math:`\eta` of any
-gap: the approach slows geometrically and the gap is never crossed. Motion along
-or away from obstacles is not limited.
+gap: the approach slows geometrically and, to first order, the gap is never
+crossed. Motion along or away from obstacles is not limited.
 
 **The second order.** The bound is first-order, and the approach it allows
 shrinks with the gap, so an arm pressed against an obstacle closes the gap
@@ -81,7 +81,11 @@ def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii):  # type: 
 
 @jit
 def certified_scale(q, step, scale, radii, model, kinds, rho0):  # type: ignore[no-untyped-def]
-    """The largest of ``scale``, ``scale * t / 2``, ... whose motion the sweep certifies clear (``t``: where it may enter)."""
+    """The first of ``scale``, ``scale * t_1 / 2``, ... whose motion the sweep certifies clear (``t_k``: where it may enter).
+
+    Each cut costs a sweep of up to ``MAX_SAMPLES`` distance queries, so a step that grazes a zone for many
+    cuts is slow; it only happens within ``CERTIFY_GAP`` of contact.
+    """
     for _ in range(CERTIFY_CUTS):
         entry = sweep_entry_kernel(q, scale * step, radii, model, kinds, rho0, CONTACT_TOLERANCE, MAX_SAMPLES)
         if entry < 0.0:

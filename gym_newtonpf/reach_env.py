@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from controllers._validation import check_positive, check_positive_int
 from controllers.chain import planar_arm
+from controllers.damper import gap_rows_kernel
 from controllers.field import NearestObstacles, PotentialField, nearest_obstacles_packed
 from controllers.paper import PAPER_SETUP
 from controllers.potentials.params import PotentialParams
@@ -78,9 +79,15 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
     | ``achieved_goal`` | ``[0, 3)`` | end-effector position | m |
     | ``desired_goal`` | ``[0, 3)`` | goal position | m |
     | ``obstacles`` | ``[0, 5K)`` | with ``obstacle_slots=K > 0`` only: per obstacle, centre x y z, bounding radius, 1 | m |
+    | ``gap_rows`` | ``[0, n^2)`` | with ``gap_rows=True`` only: per link, each joint's closing of its nearest gap | m |
 
     The ``obstacles`` rows are ordered nearest the base first, and zero rows pad
-    the set to ``K`` (:mod:`gym_newtonpf.obstacle_list`).
+    the set to ``K`` (:mod:`gym_newtonpf.obstacle_list`). ``gap_rows`` is the
+    geometry the expert's velocity damper reads: row :math:`i` is
+    :math:`-\\hat n_i^\\top J_i\\, \\Delta q_{max}`, so that an action :math:`a`
+    closes link :math:`i`'s gap by about ``gap_rows[i] @ a`` metres in one tick
+    (:func:`controllers.damper.compute_gap_rows`); rows are link-major, and zero
+    for a link whose nearest obstacle lies beyond ``sensing_range``.
 
     ## Rewards
 
@@ -138,7 +145,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
     ``potential_params`` (:data:`controllers.paper.PAPER_SETUP`'s, whose
     :math:`\\rho_0` defines the forbidden zones), ``obstacle_slots`` (0: no
     ``obstacles`` key; a scene with more obstacles than slots raises ``ValueError``
-    at reset), ``render_mode`` (``None``,
+    at reset), ``gap_rows`` (``False``: no ``gap_rows`` key), ``render_mode`` (``None``,
     ``"rgb_array"`` or ``"human"``), ``render_width``/``render_height`` (480).
 
     Random scenes are checked to fit the arm at construction, by one trial draw:
@@ -175,6 +182,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         sensing_range: float = 0.5,
         potential_params: PotentialParams | None = None,
         obstacle_slots: int = 0,
+        gap_rows: bool = False,
         render_mode: str | None = None,
         render_width: int = 480,
         render_height: int = 480,
@@ -197,6 +205,7 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             sensing_range=sensing_range,
             potential_params=potential_params,
             obstacle_slots=obstacle_slots,
+            gap_rows=gap_rows,
             render_mode=render_mode,
             render_width=render_width,
             render_height=render_height,
@@ -235,6 +244,9 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         self.timestep = check_positive("timestep", timestep)
         self.sensing_range = check_positive("sensing_range", sensing_range)
         self.obstacle_slots = check_positive_int("obstacle_slots", obstacle_slots, minimum=0)
+        if not isinstance(gap_rows, bool | np.bool_):
+            raise ValueError(f"gap_rows must be True or False, got {gap_rows!r}")
+        self.gap_rows = bool(gap_rows)
         self.potential_params = PAPER_SETUP.potential_params if potential_params is None else potential_params
         if not isinstance(self.potential_params, PotentialParams):
             raise ValueError(f"potential_params must be PotentialParams or None, got {type(self.potential_params).__name__}")
@@ -265,6 +277,10 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         if self.obstacle_slots:
             # Flat, as SB3's MultiInputPolicy expects of a non-image key; rows of OBSTACLE_COLUMNS.
             keys["obstacles"] = spaces.Box(-reach, reach, (self.obstacle_slots * OBSTACLE_COLUMNS,), np.float32)
+        if self.gap_rows:
+            # A unit action turns a joint by max_joint_step; no point of the arm moves farther than its reach times that.
+            bound = np.float32(2.0 * reach * max_joint_step)
+            keys["gap_rows"] = spaces.Box(-bound, bound, (n * n,), np.float32)
         self.observation_space = spaces.Dict(keys)  # type: ignore[assignment]
         self._obstacle_rows = np.zeros((self.obstacle_slots, OBSTACLE_COLUMNS), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
@@ -484,6 +500,10 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         }
         if self.obstacle_slots:
             observation["obstacles"] = self._obstacle_rows.flatten()  # a copy: every observation is new data
+        if self.gap_rows:
+            _, rows = gap_rows_kernel(self._q, *self.field.packed[:2], self.potential_params.obstacles.rho0)
+            rows = np.where((clearance <= self.sensing_range)[:, None], rows * self.max_joint_step, 0.0)
+            observation["gap_rows"] = rows.ravel().astype(np.float32)
         info = {
             "is_success": bool(distance <= self.reward_params.tolerance and not collided),
             "collision": collided,

@@ -158,3 +158,30 @@ def test_the_obstacle_list_option_lists_every_obstacle_and_keeps_the_default_obs
         gym.make("NewtonPF/PlanarReachTest2-v1", obstacle_slots=4)
     plain.close()
     listed.close()
+
+
+def test_the_gap_rows_option_gives_the_dampers_geometry_and_keeps_the_default_observation() -> None:
+    from stable_baselines3.common.env_checker import check_env
+
+    from controllers.damper import compute_gap_rows
+
+    plain = gym.make("NewtonPF/PlanarReach-v1")
+    env = gym.make("NewtonPF/PlanarReach-v1", gap_rows=True)
+    check_env(env.unwrapped)
+    observation, _ = plain.reset(seed=5)
+    with_rows, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(observation["observation"], with_rows["observation"])
+    assert "gap_rows" not in observation
+    base = env.unwrapped
+    for _ in range(3):
+        gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+        in_range = gaps <= base.sensing_range
+        expected = np.where(in_range[:, None], rows * base.max_joint_step, 0.0).astype(np.float32)
+        np.testing.assert_array_equal(with_rows["gap_rows"].reshape(15, 15), expected)
+        assert in_range.any() and not in_range.all()  # some links sense an obstacle, some do not
+        assert env.observation_space["gap_rows"].contains(with_rows["gap_rows"])
+        with_rows, *_ = env.step(np.full(15, 0.3, dtype=np.float32))
+    with pytest.raises(ValueError, match="gap_rows must be True or False, got 'yes'"):
+        gym.make("NewtonPF/PlanarReach-v1", gap_rows="yes")
+    plain.close()
+    env.close()
