@@ -13,11 +13,25 @@ stays inside [0, 1] and does not collapse to a point at 0 % or 100 %, where an
 expert's success rate and an agent's collision rate often lie (Brown, Cai and
 DasGupta, *Interval Estimation for a Binomial Proportion*, Statistical Science,
 2001, recommend it for any :math:`n`).
+
+**Hierarchical bootstrap.** A learned method's figure stands on training seeds
+and, within each, test episodes: two sources of spread. :func:`bootstrap_interval`
+resamples the seeds with replacement, then the episodes within each drawn seed,
+and takes the mean of the per-seed means each time; the 2.5th and 97.5th
+percentiles of those resampled means are the 95 % interval (the percentile
+bootstrap, Efron and Tibshirani, *An Introduction to the Bootstrap*, 1993). With
+one seed it is the ordinary bootstrap over episodes. With few seeds the seed
+level is resampled from few values, so the interval says how the figure varies
+over these seeds' episodes more than over all possible seeds.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
 
 from controllers._validation import check_positive_int
 
@@ -55,3 +69,41 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
 def half_width(interval: tuple[float, float], estimate: float) -> float:
     """The larger distance from ``estimate`` to either end of ``interval``: the "±" of an asymmetric interval."""
     return max(estimate - interval[0], interval[1] - estimate)
+
+
+def bootstrap_interval(
+    groups: Sequence[ArrayLike], resamples: int = 2000, seed: int = 0, level: float = 0.95
+) -> tuple[float, tuple[float, float]]:
+    """The mean of per-seed means and its hierarchical percentile-bootstrap interval (module docstring).
+
+    Args:
+        groups: One array of per-episode values per training seed (e.g. 0/1 successes, clearances [m]),
+            each non-empty and finite.
+        resamples: Bootstrap resamples, >= 100.
+        seed: Seeds the resampling, so that the same data give the same interval.
+        level: The interval's coverage, in (0, 1).
+
+    Returns:
+        ``(estimate, (low, high))``.
+    """
+    if len(groups) == 0:
+        raise ValueError("groups must hold at least one seed's values, got none")
+    values = [np.asarray(group, dtype=np.float64).ravel() for group in groups]
+    for index, group in enumerate(values):
+        if group.size == 0 or not np.all(np.isfinite(group)):
+            raise ValueError(f"groups[{index}] must be a non-empty array of finite values, got {group.size} values")
+    check_positive_int("resamples", resamples, minimum=100)
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must lie in (0, 1), got {level}")
+    rng = np.random.default_rng(seed)
+    estimate = float(np.mean([group.mean() for group in values]))
+    chosen = rng.integers(len(values), size=(resamples, len(values)))
+    inner = np.empty(chosen.shape)
+    for index, group in enumerate(values):
+        slots = chosen == index
+        # Each draw of a seed gets its own resample of that seed's episodes.
+        inner[slots] = rng.choice(group, size=(int(slots.sum()), group.size)).mean(axis=1)
+    means = inner.mean(axis=1)
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(means, [tail, 1.0 - tail])
+    return estimate, (float(low), float(high))

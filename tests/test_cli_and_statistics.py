@@ -9,7 +9,7 @@ import pytest
 
 from agents.cli import main
 from agents.evaluation import evaluate
-from agents.statistics import half_width, wilson_interval
+from agents.statistics import bootstrap_interval, half_width, wilson_interval
 
 
 @pytest.mark.parametrize(
@@ -101,3 +101,35 @@ def test_evaluate_writes_the_intervals() -> None:
     summary = evaluate("NewtonPF/PlanarReachTest2-v1", "zero", episodes=3, seed=0, progress=False)
     assert summary["success_rate"] == 0.0 and summary["success_ci95"] == list(wilson_interval(0, 3))
     assert summary["collision_ci95"] == list(wilson_interval(0, 3))
+
+
+def test_the_bootstrap_interval_covers_a_known_mean_about_95_percent_of_the_time() -> None:
+    # Three seeds of 200 Bernoulli(0.3) episodes, 300 times over: the true mean is 0.3.
+    rng = np.random.default_rng(7)
+    trials = 300
+    covered = 0
+    for trial in range(trials):
+        groups = [rng.random(200) < 0.3 for _ in range(3)]
+        estimate, (low, high) = bootstrap_interval(groups, resamples=1000, seed=trial)
+        assert low <= estimate <= high
+        covered += low <= 0.3 <= high
+    # 95 % coverage gives 285 of 300 on average, with a standard deviation of 3.8: 3 sigmas either side.
+    assert 273 <= covered <= 297
+
+
+def test_the_bootstrap_resamples_seeds_then_their_episodes() -> None:
+    # Two seeds that disagree completely: the per-seed means are 0 and 1, so resampled means span [0, 1].
+    estimate, (low, high) = bootstrap_interval([np.zeros(50), np.ones(50)], resamples=2000, seed=0)
+    assert estimate == 0.5 and low == 0.0 and high == 1.0
+    # One seed: the ordinary bootstrap, close to the normal interval of a mean.
+    values = np.random.default_rng(1).normal(2.0, 1.0, 400)
+    estimate, (low, high) = bootstrap_interval([values], resamples=4000, seed=0)
+    assert estimate == pytest.approx(values.mean())
+    assert high - low == pytest.approx(2 * 1.96 * values.std() / np.sqrt(400), rel=0.1)
+    assert bootstrap_interval([values], seed=3) == bootstrap_interval([values], seed=3)
+    with pytest.raises(ValueError, match="groups must hold at least one seed's values"):
+        bootstrap_interval([])
+    with pytest.raises(ValueError, match=r"groups\[1\] must be a non-empty array of finite values, got 0 values"):
+        bootstrap_interval([values, []])
+    with pytest.raises(ValueError, match=r"level must lie in \(0, 1\), got 1.5"):
+        bootstrap_interval([values], level=1.5)
