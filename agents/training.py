@@ -189,8 +189,13 @@ def open_run_folder(out: Path, document: dict[str, Any], compared: Sequence[str]
     """Create ``out`` and write its ``config.json`` (``document``, the library versions, the command), or, when a run
     is there already, check that its config agrees with ``document`` on every key of ``compared``.
 
+    A larger ``steps`` than the saved one extends the run: it goes on from its last
+    checkpoint to the new budget, and ``config.json`` records the new budget and, under
+    ``extended``, each extension's old budget and command.
+
     Raises:
-        ValueError: If ``out`` holds a run that differs on one of them: resuming would mix two runs.
+        ValueError: If ``out`` holds a run that differs on one of them (a smaller budget included): resuming would
+            mix two runs.
     """
     out.mkdir(parents=True, exist_ok=True)
     path = out / "config.json"
@@ -198,12 +203,21 @@ def open_run_folder(out: Path, document: dict[str, Any], compared: Sequence[str]
         _write_json(path, {**document, "versions": library_versions(), "command": sys.argv})
         return
     saved = json.loads(path.read_text())
+    extends = "steps" in compared and isinstance(saved.get("steps"), int) and document["steps"] > saved["steps"]
     # Compared as JSON, so that a tuple and the list it was saved as, or a Path and its string, agree.
-    different = [key for key in compared if json.loads(json.dumps(document[key], default=str)) != saved.get(key)]
+    different = [
+        key
+        for key in compared
+        if json.loads(json.dumps(document[key], default=str)) != saved.get(key) and not (key == "steps" and extends)
+    ]
     if different:
         raise ValueError(
-            f"{out} holds a run with other {', '.join(different)}; resume it with the same command or use another --out"
+            f"{out} holds a run with other {', '.join(different)}; resume it with the same command (or a larger --steps, "
+            "with the same --eval-freq) or use another --out"
         )
+    if extends:
+        extensions = [*saved.get("extended", []), {"from_steps": saved["steps"], "command": sys.argv}]
+        _write_json(path, {**saved, "steps": document["steps"], "extended": extensions})
 
 
 def save_model(model: Any, path: Path) -> None:

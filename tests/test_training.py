@@ -131,6 +131,23 @@ def test_a_finished_run_is_not_trained_again_and_a_different_one_is_refused(tmp_
         train(RunSpec("ppo", env_id, 1, out, config=config, steps=128, eval_freq=128, eval_episodes=1), progress=False)
 
 
+def test_a_larger_budget_extends_a_finished_run_from_its_last_checkpoint(tmp_path: Path) -> None:
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    config = tiny_config(tmp_path, "ppo", env_id)
+    out = tmp_path / "run"
+    train(RunSpec("ppo", env_id, 0, out, config=config, steps=128, eval_freq=128, eval_episodes=1), progress=False)
+    first = json.loads((out / "metrics.json").read_text())
+    train(RunSpec("ppo", env_id, 0, out, config=config, steps=256, eval_freq=128, eval_episodes=1), progress=False)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics[: len(first)] == first and metrics[-1]["timesteps"] == 256  # went on, kept what it had
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["steps"] == 256 and [e["from_steps"] for e in saved["extended"]] == [128]
+    with pytest.raises(ValueError, match="holds a run with other steps"):
+        train(RunSpec("ppo", env_id, 0, out, config=config, steps=192, eval_freq=128, eval_episodes=1), progress=False)
+    with pytest.raises(ValueError, match="holds a run with other eval_freq"):
+        train(RunSpec("ppo", env_id, 0, out, config=config, steps=512, eval_freq=64, eval_episodes=1), progress=False)
+
+
 def test_the_cli_refuses_an_unknown_env_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exit_info:
         main(["train", "--algo", "ppo", "--env", "NewtonPF/PlanarReach-v0", "--out", str(tmp_path / "x")])
