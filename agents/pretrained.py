@@ -22,6 +22,7 @@ from typing import Any
 
 from agents.evaluation import format_rate
 from agents.loading import AGENT_CARD, PRETRAINED_DIR
+from agents.zoo_config import CONFIG_DIR, config_path, read_entry
 
 #: Test episodes whose success a shipped agent must still reach (its card records the rate).
 CHECK_EPISODES = 40
@@ -29,15 +30,39 @@ CHECK_EPISODES = 40
 MAX_MODEL_BYTES = 5 * 1024 * 1024
 
 
-def _portable_command(argv: list[str] | None, name: str) -> str | None:
-    """The run's ``newtonpf`` command with its ``--out`` (a path on the machine that trained it) as ``runs/NAME``."""
+def _portable_command(argv: list[str] | None, name: str, config: dict[str, Any] | None = None) -> str | None:
+    """The run's ``newtonpf`` command as anyone can rerun it from this repository.
+
+    Its ``--out`` (a path on the machine that trained it) becomes ``runs/NAME``. A ``--config`` outside the
+    repository becomes the shipped file in ``agents/configs/`` that holds the same hyperparameters for the run's env
+    (the run's ``config``: its ``config.json``), and goes away if that is the algorithm's default file.
+    """
     if not argv:
         return None
     words = ["newtonpf", *argv[1:]]
     for index, word in enumerate(words[:-1]):
         if word == "--out":
             words[index + 1] = f"runs/{name}"
+    if config is not None and "--config" in words[:-1]:
+        index = words.index("--config")
+        shipped = _shipped_config(config)
+        if shipped is not None:
+            default = shipped == config_path(str(config.get("algo"))).resolve()
+            words[index : index + 2] = [] if default else ["--config", str(shipped.relative_to(CONFIG_DIR.parents[1]))]
     return " ".join(words)
+
+
+def _shipped_config(config: dict[str, Any]) -> Path | None:
+    """The file of ``agents/configs/`` whose entry for the run's env equals the run's hyperparameters, if any."""
+    wanted = json.loads(json.dumps(config.get("hyperparams"), default=str))
+    for path in sorted(CONFIG_DIR.glob("*.yml")):
+        try:
+            entry = read_entry(path, str(config.get("env_id")))
+        except ValueError:
+            continue
+        if json.loads(json.dumps(entry, default=str)) == wanted:
+            return path.resolve()
+    return None
 
 
 def _run_wall_time(run: Path) -> float | None:
@@ -80,7 +105,7 @@ def package_agent(
         "algo": config["algo"],
         "env_id": config["env_id"],
         "seed": config["seed"],
-        "command": _portable_command(config.get("command"), name),
+        "command": _portable_command(config.get("command"), name, config),
         "budget": _budget(config),
         "wall_s": _run_wall_time(run),
         "safety_filter": bool(summary.get("safety_filter", False)),

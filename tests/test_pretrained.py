@@ -45,6 +45,18 @@ def test_a_cards_command_retrains_into_runs_name_wherever_the_run_was() -> None:
     argv = ["/venv/bin/newtonpf", "train", "--algo", "waypoint", "--out", "/work/runs/waypoint_medium_s0_v3", "--quiet"]
     assert _portable_command(argv, "waypoint-medium") == "newtonpf train --algo waypoint --out runs/waypoint-medium --quiet"
     assert _portable_command(None, "x") is None
+    # A config outside the repository becomes the shipped file with the same hyperparameters for the env.
+    from agents.zoo_config import config_path, read_entry
+
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    argv = ["newtonpf", "train", "--algo", "ppo", "--env", env_id, "--config", "/tmp/copy.yml", "--out", "/tmp/r"]
+    shipped = {"algo": "ppo", "env_id": env_id, "hyperparams": read_entry(config_path("ppo"), env_id)}
+    assert _portable_command(argv, "p", shipped) == f"newtonpf train --algo ppo --env {env_id} --out runs/p"
+    residual = {"algo": "ppo", "env_id": env_id, "hyperparams": read_entry(config_path("residual_ppo"), env_id)}
+    expected = f"newtonpf train --algo ppo --env {env_id} --config agents/configs/residual_ppo.yml --out runs/p"
+    assert _portable_command(argv, "p", residual) == expected
+    unknown = {**shipped, "hyperparams": {"policy": "MultiInputPolicy", "n_timesteps": 7}}
+    assert _portable_command(argv, "p", unknown) == " ".join([*argv[:-1], "runs/p"])  # left as it was
 
 
 @pytest.mark.slow
