@@ -100,12 +100,15 @@ def package_agent(
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(model_file, folder / "model.zip")
     shutil.copyfile(card_file, folder / AGENT_CARD)
+    # An extended run's last command (its larger --steps) trains the whole budget from scratch.
+    extensions = config.get("extended", [])
+    argv = extensions[-1]["command"] if extensions else config.get("command")
     card = {
         "name": name,
         "algo": config["algo"],
         "env_id": config["env_id"],
         "seed": config["seed"],
-        "command": _portable_command(config.get("command"), name, config),
+        "command": _portable_command(argv, name, config),
         "budget": _budget(config),
         "wall_s": _run_wall_time(run),
         "safety_filter": bool(summary.get("safety_filter", False)),
