@@ -65,6 +65,29 @@ def _shipped_config(config: dict[str, Any]) -> Path | None:
     return None
 
 
+def _chosen_at(run: Path, model: str) -> str:
+    """For a best-validation model, the env steps of the validation that chose it (``metrics.json``)."""
+    metrics = run / "metrics.json"
+    if model != "best_model.zip" or not metrics.is_file():
+        return ""
+    records = [r for r in json.loads(metrics.read_text()) if "success_rate" in r and "timesteps" in r]
+    if not records:
+        return ""
+    # The first record with the best (success, fewest collisions): the trainers keep the first best.
+    best = max(records, key=lambda r: (r["success_rate"], -r["collision_rate"]))
+    return f"; the shipped model is its best validation checkpoint, at {int(best['timesteps']):,} steps"
+
+
+def _steps_done(run: Path) -> int | None:
+    """The env steps of the run's last checkpoint (SB3 runs count ``timesteps``, imitation runs ``steps``)."""
+    state = run / "checkpoint" / "state.json"
+    if not state.is_file():
+        return None
+    document = json.loads(state.read_text())
+    done = document.get("timesteps", document.get("steps"))
+    return int(done) if done is not None else None
+
+
 def _run_wall_time(run: Path) -> float | None:
     state = run / "checkpoint" / "state.json"
     if state.is_file():
@@ -109,7 +132,7 @@ def package_agent(
         "env_id": config["env_id"],
         "seed": config["seed"],
         "command": _portable_command(argv, name, config),
-        "budget": _budget(config),
+        "budget": _budget(config, run) + _chosen_at(run, model),
         "wall_s": _run_wall_time(run),
         "safety_filter": bool(summary.get("safety_filter", False)),
         "versions": config.get("versions"),
@@ -144,8 +167,11 @@ def _first_action(test: dict[str, Any]) -> str:
     return f"Its first action of an episode takes a median of {first['median']:.1f} ms (p95 {first['p95']:.1f} ms)."
 
 
-def _budget(config: dict[str, Any]) -> str:
+def _budget(config: dict[str, Any], run: Path) -> str:
     if config.get("steps") is not None:
+        done = _steps_done(run)
+        if done is not None and done < config["steps"]:
+            return f"{done:,} of the run's {config['steps']:,} env steps (it was stopped there)"
         return f"{config['steps']:,} env steps"
     hyper = config.get("hyperparams", {})
     routes = f"the direct route and {hyper.get('n_candidates')} waypoints"

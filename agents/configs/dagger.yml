@@ -1,17 +1,22 @@
 # DAgger with the Newton expert labelling the learner's states (agents/imitation.py), keyed by env id like the zoo's files.
 # The zoo has no DAgger; newtonpf train --algo dagger reads this file.
 # n_timesteps: env steps in all; the expert drives demo_timesteps of them, then the learner round_timesteps per round.
+# The reactive expert labels (its action is a function of the state alone, and cheap); the learner also sees the
+# damper's geometry (gap_rows) and pays the damper loss (safety_weight). Without those two, DAgger from lookahead
+# labels reached 24 % on the medium test scenes with 74 % collisions (README).
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
   n_timesteps: !!float 5e5
-  demo_timesteps: !!float 1e5
+  demo_timesteps: !!float 6e4
   round_timesteps: !!float 4e4
   epochs: 10
   batch_size: 256
   learning_rate: !!float 1e-3
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256, 256], vf=[256, 256]), log_std_init=-2.0)"
-  expert_lookahead: 16
+  policy_kwargs: "dict(features_extractor_class=StandardizedExtractor, net_arch=dict(pi=[256, 256, 256], vf=[256, 256]), log_std_init=-2.0)"
+  expert_lookahead: 0
   expert_gains: margin
+  safety_weight: 10
+  env_kwargs: {gap_rows: true}
 
 NewtonPF/PlanarReachEasy-v1: *planar
 NewtonPF/PlanarReachHard-v1: *planar
