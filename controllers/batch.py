@@ -57,7 +57,7 @@ def bounded_newton_steps_kernel(  # type: ignore[no-untyped-def]
         if outside:
             for j in range(n):
                 step[j] = min(max(q[j] + step[j], low[j]), high[j]) - q[j]
-        steps[b] = step * damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii)
+        steps[b] = step * damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, 0.0)
     return steps
 
 

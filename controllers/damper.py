@@ -24,6 +24,14 @@ environment judges collisions with; a step it cannot certify is cut to half
 of the way to where it may enter, until it can. Above that gap nothing
 changes, so the damper's steps away from contact are what they always were.
 
+**A security distance** :math:`d_s \ge 0` (Faverjon and Tournassoud's, 0 by
+default) puts the limit on the gap beyond it: :math:`\eta\,\max(c - d_s, 0)`.
+With :math:`d_s = 0` the gap of an arm that keeps pushing halves every tick and
+reaches contact (the environment's collision) in some 25 ticks; with
+:math:`d_s > 0` it tends to :math:`d_s` instead, and within :math:`d_s` no step
+may close any gap. The experts need none (their repulsion keeps them away);
+:class:`gym_newtonpf.safety_filter.SafetyFilter`, which must hold any policy off, uses one.
+
 The per-tick controllers of
 :mod:`gym_newtonpf` apply it; it is not part of the paper's planner, whose fixed
 :math:`\alpha` is chosen offline.
@@ -35,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers._jit import jit
-from controllers._validation import check_in_range
+from controllers._validation import check_in_range, check_non_negative
 from controllers.field import PotentialField, obstacle_query, pose_packed
 from controllers.kinematics import accumulate_point_jacobian
 from controllers.sweep import CONTACT_TOLERANCE, MAX_SAMPLES, sweep_entry_kernel
@@ -48,7 +56,7 @@ CERTIFY_CUTS = 60
 
 
 @jit
-def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii):  # type: ignore[no-untyped-def]
+def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, security):  # type: ignore[no-untyped-def]
     """Largest scale in (0, 1] of ``step`` allowed by the damper (0 if a gap is already closed)."""
     n = q.shape[0]
     origins, axes, segments, _, link_radii, parameters = pose_packed(q, model, kinds)
@@ -72,8 +80,9 @@ def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii):  # type: 
                 vy += jacobian[1, j] * step[j]
                 vz += jacobian[2, j] * step[j]
             approach = -(normal[0] * vx + normal[1] * vy + normal[2] * vz)
-            if approach > fraction * gap:
-                scale = min(scale, fraction * gap / approach)
+            allowed = fraction * max(gap - security, 0.0)
+            if approach > allowed:
+                scale = min(scale, allowed / approach)
     if least_gap < CERTIFY_GAP:
         return certified_scale(q, step, scale, radii, model, kinds, rho0)
     return scale
@@ -94,7 +103,9 @@ def certified_scale(q, step, scale, radii, model, kinds, rho0):  # type: ignore[
     return 0.0
 
 
-def compute_damper_scale(field: PotentialField, q: ArrayLike, step: ArrayLike, fraction: float = 0.5) -> float:
+def compute_damper_scale(
+    field: PotentialField, q: ArrayLike, step: ArrayLike, fraction: float = 0.5, security: float = 0.0
+) -> float:
     """The factor in [0, 1] by which to shrink ``step`` at ``q`` so that it closes at most ``fraction`` of any gap.
 
     Args:
@@ -102,6 +113,7 @@ def compute_damper_scale(field: PotentialField, q: ArrayLike, step: ArrayLike, f
         q: ``(n,)`` configuration [rad].
         step: ``(n,)`` proposed joint step [rad].
         fraction: :math:`\\eta \\in (0, 1]`.
+        security: :math:`d_s \\ge 0` [m] (module docstring).
 
     Returns:
         1 when the step is slow enough already; 0 when ``q`` is inside a zone or touches one
@@ -110,8 +122,10 @@ def compute_damper_scale(field: PotentialField, q: ArrayLike, step: ArrayLike, f
     q = field.chain.check_configuration(q)
     step = field.chain.check_configuration(step, "step")
     fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
+    security = check_non_negative("security", security)
     model, kinds, _ = field.packed
-    return float(damper_scale_kernel(q, step, model, kinds, field.params.obstacles.rho0, fraction, field.chain.sweep_radii))
+    rho0 = field.params.obstacles.rho0
+    return float(damper_scale_kernel(q, step, model, kinds, rho0, fraction, field.chain.sweep_radii, security))
 
 
 @jit

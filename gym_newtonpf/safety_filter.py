@@ -9,9 +9,14 @@ and without it, like for like. For the action :math:`a \in [-1, 1]^n` it passes
 
 .. math::
     a' = s\,a, \qquad s = \max\{\sigma \in [0, 1] : -\sigma\,\hat n_{ij}^\top J_{ij}\,\Delta q_{max}\,a
-    \le \eta\, c_{ij} \ \text{for every pair}\},
+    \le \eta\, \max(c_{ij} - d_s, 0) \ \text{for every pair}\},
 
-computed at the measured configuration. An action that closes no gap too fast
+computed at the measured configuration, with the security distance :math:`d_s`
+(:data:`SECURITY_DISTANCE`, 5 mm), which the expert's own damper does without:
+a learned policy may keep pushing towards an obstacle, and with :math:`d_s = 0`
+the damper only halves the gap each tick, so the arm reaches contact, which the
+environment counts as a collision (it did in 8 of 30 validation episodes of
+``pretrained:dagger-medium``). An action that closes no gap too fast
 passes unchanged (:math:`s = 1`); any other is only shortened, never turned.
 As in the expert, :math:`s` is computed for the motion the arm will make: a
 joint that would pass its limit stops there, so its share is left out.
@@ -27,13 +32,19 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers._validation import check_in_range
+from controllers._validation import check_in_range, check_non_negative
 from controllers.damper import compute_damper_scale
 from gym_newtonpf.expert import DAMPER_FRACTION
 from gym_newtonpf.reach_env import ReachEnv
 
+#: The filter's security distance :math:`d_s` [m] (:mod:`controllers.damper`): a policy that keeps pushing towards an
+#: obstacle ends this far from its zone rather than in contact, which the environment counts as a collision.
+SECURITY_DISTANCE = 0.005
 
-def damper_scale(base: ReachEnv, q: NDArray[np.float64], command: NDArray[np.float64], fraction: float) -> float:
+
+def damper_scale(
+    base: ReachEnv, q: NDArray[np.float64], command: NDArray[np.float64], fraction: float, security: float = 0.0
+) -> float:
     """The damper's scale :math:`s \\in [0, 1]` for the action ``command`` (in [-1, 1]) from ``q`` [rad] in ``base``.
 
     As the expert's :class:`~controllers.bounded.BoundedController` does, it judges the
@@ -42,7 +53,7 @@ def damper_scale(base: ReachEnv, q: NDArray[np.float64], command: NDArray[np.flo
     if base.field is None:
         raise RuntimeError("call reset() before step()")
     step = base.chain.stop_at_limits(q, command * base.max_joint_step)
-    return compute_damper_scale(base.field, q, step, fraction)
+    return compute_damper_scale(base.field, q, step, fraction, security)
 
 
 class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32]]):
@@ -52,16 +63,21 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         env: A :class:`~gym_newtonpf.ReachEnv`, wrapped or not (``gym.make`` gives one).
         fraction: :math:`\\eta \\in (0, 1]`, the largest share of any gap one tick may
             close; the expert's :data:`~gym_newtonpf.expert.DAMPER_FRACTION` by default.
+        security_distance: :math:`d_s \\ge 0` [m], the gap the filter holds a policy off at.
 
     Raises:
-        ValueError: If ``env`` is not one of ours or ``fraction`` is outside (0, 1].
+        ValueError: If ``env`` is not one of ours, ``fraction`` is outside (0, 1] or
+            ``security_distance`` is negative.
     """
 
-    def __init__(self, env: gym.Env[Any, Any], fraction: float = DAMPER_FRACTION) -> None:
+    def __init__(
+        self, env: gym.Env[Any, Any], fraction: float = DAMPER_FRACTION, security_distance: float = SECURITY_DISTANCE
+    ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, ReachEnv):
             raise ValueError(f"SafetyFilter needs a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
         self.fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
+        self.security_distance = check_non_negative("security_distance", security_distance)
 
     def filter(self, action: NDArray[np.float32]) -> tuple[NDArray[np.float32], float]:
         """The filtered action for the current state, and the scale :math:`s \\in [0, 1]` it applied."""
@@ -69,7 +85,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         if base.field is None:
             raise RuntimeError("call reset() before step()")
         command = base.check_action(action)
-        scale = damper_scale(base, base.joint_angles, command, self.fraction)
+        scale = damper_scale(base, base.joint_angles, command, self.fraction, self.security_distance)
         filtered = action if scale == 1.0 else (command * scale).astype(np.float32)
         return filtered, scale
 

@@ -8,7 +8,7 @@ import pytest
 
 from agents.evaluation import RandomPolicy
 from gym_newtonpf.expert import DAMPER_FRACTION
-from gym_newtonpf.safety_filter import SafetyFilter
+from gym_newtonpf.safety_filter import SECURITY_DISTANCE, SafetyFilter
 
 
 def test_a_safe_action_passes_unchanged() -> None:
@@ -41,7 +41,7 @@ def test_the_filter_only_shortens_and_keeps_every_gap_from_closing_too_fast(rng:
             rate = (base.field.compute_obstacle_distances(q + h * step) - base.field.compute_obstacle_distances(q - h * step)) / (
                 2 * h
             )
-            assert np.all(-rate <= DAMPER_FRACTION * gaps + 1e-6)
+            assert np.all(-rate <= DAMPER_FRACTION * np.maximum(gaps - SECURITY_DISTANCE, 0.0) + 1e-6)
             _, _, terminated, truncated, _ = env.step(filtered)  # the filter's own step would do the same
             if terminated or truncated:
                 break
@@ -71,6 +71,8 @@ def test_the_filter_checks_what_it_wraps() -> None:
         SafetyFilter(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="fraction"):
         SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"), fraction=0.0)
+    with pytest.raises(ValueError, match=r"security_distance must be >= 0, got -0\.001"):
+        SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"), security_distance=-0.001)
     env = SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"))
     with pytest.raises(RuntimeError, match="call reset"):
         env.step(np.zeros(15, dtype=np.float32))
@@ -93,5 +95,29 @@ def test_the_filter_leaves_out_a_joint_held_at_its_limit() -> None:
     _, scale = env.filter(action)
     motion = action.astype(np.float64) * base.max_joint_step
     motion[14] = 0.0
-    assert scale == compute_damper_scale(base.field, base.joint_angles, motion, DAMPER_FRACTION)
+    assert scale == compute_damper_scale(base.field, base.joint_angles, motion, DAMPER_FRACTION, SECURITY_DISTANCE)
     env.close()
+
+
+def test_the_filter_holds_a_policy_that_keeps_pushing_at_its_security_distance() -> None:
+    from controllers.damper import compute_gap_rows
+
+    outcomes = {}
+    for security in (0.0, SECURITY_DISTANCE):
+        env = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"), security_distance=security)
+        base = env.unwrapped
+        env.reset(seed=900_003)
+        for _ in range(120):
+            # Full speed straight at the nearest obstacle, every tick.
+            gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+            action = np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
+            _, _, terminated, _, info = env.step(action)
+            if terminated:
+                break
+        outcomes[security] = (info["collision"], info["episode_min_clearance"])
+        env.close()
+    # Without a security distance the gap halves each tick until contact: a collision.
+    assert outcomes[0.0][0]
+    # With one the arm stops short of it.
+    collided, closest = outcomes[SECURITY_DISTANCE]
+    assert not collided and closest >= 0.5 * SECURITY_DISTANCE, outcomes
