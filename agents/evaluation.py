@@ -59,7 +59,7 @@ from controllers.potentials.params import PotentialParams
 from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
 from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
-from gym_newtonpf.safety_filter import SafetyFilter
+from gym_newtonpf.safety_filter import SECURITY_DISTANCE, SafetyFilter
 
 CONTROLLERS = (*METHODS, "zero", "random")
 #: Joint steps smaller than this [rad] carry no sign for the oscillation count.
@@ -282,7 +282,10 @@ def evaluate(
     if (controller == "agent") != (agent is not None):
         raise ValueError(f"agent (a model to load) goes with controller='agent' and only then, got {controller!r} and {agent!r}")
     kwargs = dict(env_kwargs or {})
-    extra: dict[str, Any] = {"safety_filter": bool(safety_filter)}
+    extra: dict[str, Any] = {
+        "safety_filter": bool(safety_filter),
+        "security_distance": SECURITY_DISTANCE if safety_filter else None,
+    }
     wrapper: str | None = None
     if agent is not None:
         from agents.loading import read_agent_card

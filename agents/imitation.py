@@ -124,6 +124,11 @@ class ImitationConfig:
         for key in ("n_timesteps", "demo_timesteps", "round_timesteps"):
             if key in entry:
                 entry[key] = int(float(entry[key]))
+        if "safety_weight" in entry:
+            try:
+                entry["safety_weight"] = float(entry["safety_weight"])  # YAML reads 1e-2 as a string
+            except (TypeError, ValueError):
+                raise ValueError(f"safety_weight must be a number >= 0, got {entry['safety_weight']!r}") from None
         if algo == "bc":
             entry.setdefault("demo_timesteps", entry.get("n_timesteps"))
             entry.setdefault("round_timesteps", 0)
@@ -173,7 +178,14 @@ class Dataset:
             self.extras.setdefault(key, []).append(np.asarray(extra, dtype=np.float32))
 
     def extra_arrays(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray[np.float32]]:
-        """``{key: (N, ...)}`` of the extras, optionally only where ``mask``."""
+        """``{key: (N, ...)}`` of the extras, optionally only where ``mask``.
+
+        Raises:
+            ValueError: If some states lack an extra that others carry.
+        """
+        short = [key for key, values in self.extras.items() if len(values) != len(self.actions)]
+        if short:
+            raise ValueError(f"extras {short} cover only some of the {len(self.actions)} states")
         arrays = {key: np.stack(values) for key, values in self.extras.items()}
         return arrays if mask is None else {key: value[mask] for key, value in arrays.items()}
 
@@ -237,8 +249,7 @@ def collect(
             action = label if learner is None else learner.predict(observation, deterministic=True)[0]
             extras = None
             if gap_rows:
-                q = np.asarray(observation["observation"][: base.chain.n_joints], dtype=np.float64)
-                gaps, rows = compute_gap_rows(base.field, q)
+                gaps, rows = compute_gap_rows(base.field, base.joint_angles)
                 extras = {"gaps": np.minimum(gaps, NO_OBSTACLE_GAP), "rows": rows}
             dataset.add(observation, label, first_episode + episodes, extras)
             observation, _, terminated, truncated, _ = env.step(np.asarray(action, dtype=np.float32))
@@ -428,7 +439,9 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
         "hyperparams": entry,
     }
     out = spec.out
-    open_run_folder(out, document, ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams"))
+    # BC collects its demonstrations once, so a larger budget would add nothing to a finished BC run.
+    compared = ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams")
+    open_run_folder(out, document, compared, extendable=spec.algo == "dagger")
     checkpoint = out / "checkpoint"
     state_path = checkpoint / "state.json"
 
@@ -472,7 +485,9 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             if not state.get("collected", False):
                 if state["steps"] >= budget or (not first and spec.algo == "bc"):
                     break
-                round_budget = min(config.demo_timesteps if first else config.round_timesteps, budget - state["steps"])
+                # BC's one round is the whole budget (--steps included); DAgger's first is its demonstrations.
+                demo = config.demo_timesteps if spec.algo == "dagger" else budget
+                round_budget = min(demo if first else config.round_timesteps, budget - state["steps"])
                 learner = None if first else model
                 steps, episodes = collect(
                     env, labeller, learner, seeds, round_budget, dataset, state["episodes"], bar, config.safety_weight > 0.0

@@ -39,7 +39,8 @@ def _portable_command(argv: list[str] | None, name: str, config: dict[str, Any] 
     """
     if not argv:
         return None
-    words = ["newtonpf", *argv[1:]]
+    # argparse takes --out=PATH as --out PATH: split them so that both forms are rewritten.
+    words = ["newtonpf", *(part for word in argv[1:] for part in (word.split("=", 1) if word.startswith("--") else [word]))]
     for index, word in enumerate(words[:-1]):
         if word == "--out":
             words[index + 1] = f"runs/{name}"
@@ -48,7 +49,8 @@ def _portable_command(argv: list[str] | None, name: str, config: dict[str, Any] 
         shipped = _shipped_config(config)
         if shipped is not None:
             default = shipped == config_path(str(config.get("algo"))).resolve()
-            words[index : index + 2] = [] if default else ["--config", str(shipped.relative_to(CONFIG_DIR.parents[1]))]
+            root = CONFIG_DIR.resolve().parents[1]
+            words[index : index + 2] = [] if default else ["--config", str(shipped.relative_to(root))]
     return " ".join(words)
 
 
@@ -70,7 +72,7 @@ def _chosen_at(run: Path, model: str) -> str:
     metrics = run / "metrics.json"
     if model != "best_model.zip" or not metrics.is_file():
         return ""
-    records = [r for r in json.loads(metrics.read_text()) if "success_rate" in r and "timesteps" in r]
+    records = [r for r in json.loads(metrics.read_text()) if {"success_rate", "collision_rate", "timesteps"} <= set(r)]
     if not records:
         return ""
     # The first record with the best (success, fewest collisions): the trainers keep the first best.

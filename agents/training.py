@@ -55,7 +55,7 @@ from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
 from agents.zoo_config import ZooHyperparams, config_path, load_class, read_entry, resolve
 from controllers._validation import check_positive_int
-from gym_newtonpf.safety_filter import SafetyFilter
+from gym_newtonpf.safety_filter import SECURITY_DISTANCE, SafetyFilter
 
 #: ``--algo`` names trained by an SB3 algorithm, with that algorithm and the shipped config file.
 SB3_RUNS = {
@@ -169,6 +169,8 @@ def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
         "steps": steps,
         "n_envs": n_envs,
         "safety_filter": spec.safety_filter,
+        # What the filter is: a run resumed across a change of it would mix two filters.
+        "security_distance": SECURITY_DISTANCE if spec.safety_filter else None,
         "eval_freq": eval_freq,
         "eval_episodes": spec.eval_episodes,
         "validation_seed": VALIDATION_SEED,
@@ -185,11 +187,11 @@ def _write_json(path: Path, document: Any) -> None:
     os.replace(partial, path)
 
 
-def open_run_folder(out: Path, document: dict[str, Any], compared: Sequence[str]) -> None:
+def open_run_folder(out: Path, document: dict[str, Any], compared: Sequence[str], extendable: bool = True) -> None:
     """Create ``out`` and write its ``config.json`` (``document``, the library versions, the command), or, when a run
     is there already, check that its config agrees with ``document`` on every key of ``compared``.
 
-    A larger ``steps`` than the saved one extends the run: it goes on from its last
+    A larger ``steps`` than the saved one extends the run (if ``extendable``): it goes on from its last
     checkpoint to the new budget, and ``config.json`` records the new budget and, under
     ``extended``, each extension's old budget and command.
 
@@ -203,7 +205,7 @@ def open_run_folder(out: Path, document: dict[str, Any], compared: Sequence[str]
         _write_json(path, {**document, "versions": library_versions(), "command": sys.argv})
         return
     saved = json.loads(path.read_text())
-    extends = "steps" in compared and isinstance(saved.get("steps"), int) and document["steps"] > saved["steps"]
+    extends = extendable and "steps" in compared and isinstance(saved.get("steps"), int) and document["steps"] > saved["steps"]
     # Compared as JSON, so that a tuple and the list it was saved as, or a Path and its string, agree.
     different = [
         key
@@ -408,6 +410,7 @@ class Run:
             "steps",
             "n_envs",
             "safety_filter",
+            "security_distance",
             "eval_freq",
             "eval_episodes",
             "hyperparams",

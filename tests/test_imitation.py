@@ -76,6 +76,9 @@ def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"dagger config: missing keys \['round_timesteps'\]"):
         ImitationConfig.from_entry({"n_timesteps": 10, "demo_timesteps": 5, "epochs": 1}, "dagger")
     assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1}, "bc").demo_timesteps == 10
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_weight": "1e-2"}, "bc").safety_weight == 0.01
+    with pytest.raises(ValueError, match=r"safety_weight must be >= 0, got -1\.0"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_weight": -1}, "bc")
     with pytest.raises(ValueError, match="algo must be one of"):
         ImitationSpec("gail", ENV_ID, 0, tmp_path)
 
@@ -99,6 +102,15 @@ def test_the_damper_loss_spares_the_experts_actions_and_charges_gap_closing_ones
     # Any action that closes no gap costs nothing.
     assert float(loss.penalty(-toward * 0.0, gaps, rows)) == 0.0
     env.close()
+
+
+def test_bc_takes_its_whole_budget_at_once_and_cannot_be_extended(tmp_path: Path) -> None:
+    config = write_config(tmp_path, "bc", n_timesteps=200, epochs=1)
+    spec = ImitationSpec("bc", ENV_ID, 0, tmp_path / "run", steps=400, config=config, eval_episodes=1)
+    train_imitation(spec, progress=False)
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())[-1]["timesteps"] >= 400  # --steps, not 200
+    with pytest.raises(ValueError, match="holds a run with other steps"):
+        train_imitation(ImitationSpec("bc", ENV_ID, 0, tmp_path / "run", steps=800, config=config, eval_episodes=1))
 
 
 @pytest.mark.slow

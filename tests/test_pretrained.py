@@ -45,6 +45,7 @@ def test_a_cards_command_retrains_into_runs_name_wherever_the_run_was() -> None:
     argv = ["/venv/bin/newtonpf", "train", "--algo", "waypoint", "--out", "/work/runs/waypoint_medium_s0_v3", "--quiet"]
     assert _portable_command(argv, "waypoint-medium") == "newtonpf train --algo waypoint --out runs/waypoint-medium --quiet"
     assert _portable_command(None, "x") is None
+    assert _portable_command(["newtonpf", "train", "--out=/abs/run"], "x") == "newtonpf train --out runs/x"
     # A config outside the repository becomes the shipped file with the same hyperparameters for the env.
     from agents.zoo_config import config_path, read_entry
 
