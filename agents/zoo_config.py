@@ -84,6 +84,8 @@ def read_entry(path: Path, env_id: str) -> dict[str, Any]:
 
 def _evaluate(key: str, expression: str) -> Any:
     # The zoo evaluates these strings with Python's eval; the names they may use are given here, nothing else.
+    # importlib is among them because it is among the zoo's: a class of ours reaches the zoo's eval only as
+    # importlib.import_module("agents.features").StandardizedExtractor.
     import torch.nn as nn
     from stable_baselines3 import HerReplayBuffer
 
@@ -91,6 +93,7 @@ def _evaluate(key: str, expression: str) -> Any:
 
     names = {
         "dict": dict,
+        "importlib": importlib,
         "list": list,
         "tuple": tuple,
         "nn": nn,

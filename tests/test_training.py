@@ -203,8 +203,8 @@ def test_the_zoo_trainer_runs_on_every_shipped_rl_config(tmp_path: Path, algo: s
     assert len(saved) == 1
     from agents.training import make_training_env
 
-    wrapper = resolve(read_entry(CONFIG_DIR / f"{config}.yml", env_id)).env_wrapper
-    env = make_training_env(env_id, {}, wrapper, False)  # a residual agent sees the wrapper's observation
+    hyper = resolve(read_entry(CONFIG_DIR / f"{config}.yml", env_id))
+    env = make_training_env(env_id, hyper.env_kwargs, hyper.env_wrapper, False)  # as the agent saw it
     name, model = load_agent(str(saved[0]), env)  # HER models load only with their env
     assert name == algorithm and model.num_timesteps >= 300
     env.close()
