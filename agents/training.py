@@ -78,6 +78,7 @@ COMPARED_KEYS = (
     "steps",
     "n_envs",
     "safety_filter",
+    "security_distance",
     "eval_freq",
     "eval_episodes",
     "hyperparams",
@@ -403,20 +404,7 @@ class Run:
         import torch
 
         torch.set_num_threads(self.spec.torch_threads)
-        compared = (
-            "algo",
-            "env_id",
-            "seed",
-            "steps",
-            "n_envs",
-            "safety_filter",
-            "security_distance",
-            "eval_freq",
-            "eval_episodes",
-            "hyperparams",
-            "init",
-        )
-        open_run_folder(self.out, self.document, compared)
+        open_run_folder(self.out, self.document, COMPARED_KEYS)
         state = self._load_state()
         if state is not None:
             all_metrics = json.loads((self.out / "metrics.json").read_text())
