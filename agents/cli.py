@@ -8,7 +8,7 @@ Subcommands:
 * ``train``: train an agent, resumably (``agents.training``);
 * ``package``: ship a trained agent with its model card (``agents.pretrained``).
 
-A later issue adds ``compare``.
+* ``compare``: learned agents against the controllers, in resumable cells (``agents.comparison``).
 
 Bad input (an unknown env id, a count out of range, a bad ``--env-kwargs``) ends
 the command with one line on stderr, naming the value and the valid range, and
@@ -108,34 +108,11 @@ def _expert_sweep(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     import json
 
-    from agents.imitation import IMITATION_RUNS
+    from agents.training import train_any
 
     if args.env not in ENV_IDS:
         raise ValueError(f"--env takes our ids ({', '.join(ENV_IDS)}), got {args.env!r}")
-    if args.algo == "waypoint":
-        from agents.waypoints import train_waypoints
-
-        if args.n_envs is not None or args.safety_filter or args.eval_freq is not None or args.steps is not None:
-            raise ValueError(
-                "--n-envs, --safety-filter, --eval-freq and --steps are for RL; waypoint reads n_scenes from its config"
-            )
-        print(
-            json.dumps(train_waypoints(args.env, args.seed, args.out, args.config, args.eval_episodes, not args.quiet), indent=2)
-        )
-        return 0
-    if args.algo in IMITATION_RUNS:
-        from agents.imitation import ImitationSpec, train_imitation
-
-        if args.n_envs is not None or args.safety_filter or args.eval_freq is not None or args.init is not None:
-            raise ValueError(f"--n-envs, --safety-filter, --eval-freq and --init are for RL; {args.algo} validates every round")
-        imitation = ImitationSpec(
-            args.algo, args.env, args.seed, args.out, args.steps, args.config, args.eval_episodes, args.torch_threads
-        )
-        print(json.dumps(train_imitation(imitation, progress=not args.quiet), indent=2))
-        return 0
-    from agents.training import RunSpec, train
-
-    spec = RunSpec(
+    result = train_any(
         args.algo,
         args.env,
         args.seed,
@@ -148,10 +125,58 @@ def _train(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         torch_threads=args.torch_threads,
         init=args.init,
+        progress=not args.quiet,
     )
-    result = train(spec, progress=not args.quiet)
     print(json.dumps(result, indent=2))
     return 0
+
+
+def _budgets(values: Sequence[str] | None) -> int | dict[str, int] | None:
+    """``--steps N`` (every trained cell) or ``--steps ALGO=N ...`` (per algorithm) as ``Settings.steps``."""
+    if not values:
+        return None
+    if len(values) == 1 and "=" not in values[0]:
+        try:
+            return int(values[0])
+        except ValueError:
+            raise ValueError(f"--steps takes N or ALGO=N entries, got {values[0]!r}") from None
+    budgets = {}
+    for value in values:
+        algo, separator, steps = value.partition("=")
+        if not separator:
+            raise ValueError(f"--steps takes one N, or only ALGO=N entries, got {value!r}")
+        try:
+            budgets[algo] = int(steps)
+        except ValueError:
+            raise ValueError(f"--steps {value!r}: the budget must be an integer number of env steps") from None
+    return budgets
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from agents.comparison import Settings, build_cells, run_comparison, write_outputs
+    from agents.comparison_report import build_rows, format_table
+
+    if args.pretrained and args.steps is not None:
+        raise ValueError("--steps is a training budget, and --pretrained trains nothing")
+    if args.sweep is not None and not args.sweep.is_file():
+        raise ValueError(f"--sweep {str(args.sweep)!r} is not a file (an expert-sweep's sweep.json)")
+    settings = Settings(
+        episodes=args.episodes,
+        test_seed=args.test_seed,
+        steps=_budgets(args.steps),
+        eval_episodes=args.eval_episodes,
+        eval_freq=args.eval_freq,
+    )
+    cells = build_cells(args.envs, args.agents, args.controllers, args.seeds, args.safety_filter, args.pretrained)
+    documents = run_comparison(args.out, cells, settings, args.backend, args.workers, args.ray_address, progress=not args.quiet)
+    paths = write_outputs(args.out, documents, settings, args.sweep, gif=not args.no_gif)
+    print(format_table(build_rows(documents)))
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    failed = [d["key"] for d in documents if d["status"] != "done"]
+    if failed:
+        print(f"{len(failed)} cells failed (see comparison.md): {', '.join(failed)}")
+    return 1 if failed else 0
 
 
 def _package(args: argparse.Namespace) -> int:
@@ -275,6 +300,57 @@ def build_parser() -> argparse.ArgumentParser:
     )
     training.add_argument("--quiet", action="store_true", help="no progress bar")
     training.set_defaults(handler=_train)
+
+    from agents.comparison import BACKENDS, CONTROLLER_METHODS, DEFAULT_EPISODES, FILTER_MODES
+
+    comparison = commands.add_parser(
+        "compare",
+        help="learned agents against the Newton controllers, with confidence intervals and plots",
+        description="Train (or, with --pretrained, load the shipped) agents and evaluate them beside the controllers on "
+        "the same test scenes, one resumable cell per env x method x training seed; write comparison.md, "
+        "comparison.json and plots in OUT. Rerunning the same command skips the finished cells.",
+    )
+    comparison.add_argument(
+        "--envs", nargs="+", default=list(SWEEP_ENVS), help="our ids (default: the random levels easy, medium, hard)"
+    )
+    comparison.add_argument(
+        "--agents",
+        nargs="+",
+        help="algorithms of newtonpf train (default: every shipped agent of each env with --pretrained, else none)",
+    )
+    comparison.add_argument(
+        "--controllers",
+        nargs="*",
+        default=list(CONTROLLER_METHODS),
+        help=f"controllers, from {', '.join(CONTROLLER_METHODS)} (default: all)",
+    )
+    comparison.add_argument("--seeds", nargs="+", type=int, default=[0], help="training seeds (default: 0)")
+    comparison.add_argument(
+        "--episodes", type=int, default=DEFAULT_EPISODES, help=f"test episodes per cell (default: {DEFAULT_EPISODES})"
+    )
+    comparison.add_argument("--test-seed", type=int, default=TEST_SEED, help=f"first test seed (default: {TEST_SEED:,})")
+    comparison.add_argument(
+        "--steps",
+        nargs="+",
+        metavar="N|ALGO=N",
+        help="training budget per trained cell [env steps]: one N, or ALGO=N per algorithm (default: each config's)",
+    )
+    comparison.add_argument("--eval-episodes", type=int, default=50, help="validation episodes while training (default: 50)")
+    comparison.add_argument(
+        "--eval-freq", type=int, help="env steps between validations while training, RL (default: a twentieth of the run)"
+    )
+    comparison.add_argument("--out", type=Path, default=Path("results/compare"), help="output folder (default: results/compare)")
+    comparison.add_argument("--pretrained", action="store_true", help="evaluate the shipped agents instead of training")
+    comparison.add_argument(
+        "--safety-filter", choices=list(FILTER_MODES), default="off", help="learned cells behind the damper: off, on or both"
+    )
+    comparison.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or a Ray cluster")
+    comparison.add_argument("--ray-address", help="an existing Ray cluster (ray start --head); default: a local Ray instance")
+    comparison.add_argument("--workers", type=int, default=2, help="processes (local) or CPUs of a local Ray (default: 2)")
+    comparison.add_argument("--sweep", type=Path, help="an expert-sweep's sweep.json, drawn as the Newton front")
+    comparison.add_argument("--no-gif", action="store_true", help="skip the side-by-side GIF")
+    comparison.add_argument("--quiet", action="store_true", help="no progress bars")
+    comparison.set_defaults(handler=_compare)
 
     package = commands.add_parser(
         "package",

@@ -7,7 +7,7 @@ policy's decision time per step; the summary has the form::
 
     {"env_id", "controller", "episodes", "seed", "success_rate", "success_ci95": [low, high],
      "collision_rate", "collision_ci95": [low, high], "min_clearance": {"mean", "p05", "p10", "min"},
-     "mean_return", "mean_steps", "mean_path_length", "oscillation_index", "step_time_us": {"median", "p95"},
+     "mean_return", "mean_cost", "mean_steps", "mean_path_length", "oscillation_index", "step_time_us": {"median", "p95"},
      "first_step_time_ms": {"median", "p95"},
      "per_episode": [...]}
 
@@ -139,11 +139,13 @@ class EpisodeRecord:
     route: str | None = None
     replans: int = 0
     episode_return: float = 0.0
+    cost: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         record = {k: v for k, v in self.__dict__.items() if k != "step_times_us"}
         record["min_clearance"] = _finite_or_none(self.min_clearance)
         record["median_step_time_us"] = float(np.median(self.step_times_us)) if self.step_times_us else None
+        record["p95_step_time_us"] = float(np.percentile(self.step_times_us, 95)) if self.step_times_us else None
         return record
 
 
@@ -155,9 +157,9 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
     """One episode from ``reset(seed=seed)`` to its end."""
     observation, info = env.reset(seed=seed)
     joint_steps, times = [], []
-    n = env.unwrapped.chain.n_joints  # type: ignore[attr-defined]
+    base = env.unwrapped
     ee = np.asarray(observation["achieved_goal"], dtype=np.float64)
-    path_length, steps, total = 0.0, 0, 0.0
+    path_length, steps, total, cost = 0.0, 0, 0.0, 0.0
     route: str | None = None
     while True:
         start = time.perf_counter()
@@ -170,7 +172,9 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
         times[-1] += float(info.get("policy_time_us", 0.0))
         steps += 1
         total += float(reward)
-        joint_steps.append(np.asarray(observation["observation"][n : 2 * n], dtype=np.float64))
+        cost += float(info["cost"])
+        # From the env, not the observation, which a wrapper may rescale; in float32, as the observation holds it.
+        joint_steps.append(base.last_joint_step.astype(np.float32).astype(np.float64))  # type: ignore[attr-defined]
         next_ee = np.asarray(observation["achieved_goal"], dtype=np.float64)
         path_length += float(np.linalg.norm(next_ee - ee))
         ee = next_ee
@@ -189,6 +193,7 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int) -> EpisodeRecord
         route=route,
         replans=int(sum(getattr(policy, "replans", [0]))),
         episode_return=total,
+        cost=cost,
     )
 
 
@@ -229,6 +234,7 @@ def summarise(
             "min": float(clearances.min()) if clearances.size else None,
         },
         "mean_return": float(np.mean([r.episode_return for r in records])),
+        "mean_cost": float(np.mean([r.cost for r in records])),
         "mean_steps": float(np.mean([r.steps for r in records])),
         "mean_path_length": float(np.mean([r.path_length for r in records])),
         "oscillation_index": float(np.mean([r.oscillation_index for r in records])),

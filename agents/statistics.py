@@ -17,7 +17,8 @@ DasGupta, *Interval Estimation for a Binomial Proportion*, Statistical Science,
 **Hierarchical bootstrap.** A learned method's figure stands on training seeds
 and, within each, test episodes: two sources of spread. :func:`bootstrap_interval`
 resamples the seeds with replacement, then the episodes within each drawn seed,
-and takes the mean of the per-seed means each time; the 2.5th and 97.5th
+and takes the mean over the drawn seeds of a per-seed statistic each time (the
+mean by default; a percentile for the 5th-percentile clearance); the 2.5th and 97.5th
 percentiles of those resampled means are the 95 % interval (the percentile
 bootstrap, Efron and Tibshirani, *An Introduction to the Bootstrap*, 1993). With
 one seed it is the ordinary bootstrap over episodes. With few seeds the seed
@@ -28,10 +29,10 @@ over these seeds' episodes more than over all possible seeds.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from controllers._validation import check_positive_int
 
@@ -71,10 +72,18 @@ def half_width(interval: tuple[float, float], estimate: float) -> float:
     return max(estimate - interval[0], interval[1] - estimate)
 
 
+def _mean_of_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.asarray(values.mean(axis=-1))
+
+
 def bootstrap_interval(
-    groups: Sequence[ArrayLike], resamples: int = 2000, seed: int = 0, level: float = 0.95
+    groups: Sequence[ArrayLike],
+    resamples: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+    statistic: Callable[[NDArray[np.float64]], NDArray[np.float64]] = _mean_of_rows,
 ) -> tuple[float, tuple[float, float]]:
-    """The mean of per-seed means and its hierarchical percentile-bootstrap interval (module docstring).
+    """The mean over seeds of a per-seed statistic, and its hierarchical percentile-bootstrap interval (module docstring).
 
     Args:
         groups: One array of per-episode values per training seed (e.g. 0/1 successes, clearances [m]),
@@ -82,6 +91,8 @@ def bootstrap_interval(
         resamples: Bootstrap resamples, >= 100.
         seed: Seeds the resampling, so that the same data give the same interval.
         level: The interval's coverage, in (0, 1).
+        statistic: Reduces the last axis of an ``(..., episodes)`` array, e.g. ``lambda v: np.percentile(v, 5,
+            axis=-1)``; the mean by default.
 
     Returns:
         ``(estimate, (low, high))``.
@@ -96,13 +107,13 @@ def bootstrap_interval(
     if not 0.0 < level < 1.0:
         raise ValueError(f"level must lie in (0, 1), got {level}")
     rng = np.random.default_rng(seed)
-    estimate = float(np.mean([group.mean() for group in values]))
+    estimate = float(np.mean([statistic(group) for group in values]))
     chosen = rng.integers(len(values), size=(resamples, len(values)))
     inner = np.empty(chosen.shape)
     for index, group in enumerate(values):
         slots = chosen == index
         # Each draw of a seed gets its own resample of that seed's episodes.
-        inner[slots] = rng.choice(group, size=(int(slots.sum()), group.size)).mean(axis=1)
+        inner[slots] = statistic(rng.choice(group, size=(int(slots.sum()), group.size)))
     means = inner.mean(axis=1)
     tail = (1.0 - level) / 2.0
     low, high = np.quantile(means, [tail, 1.0 - tail])

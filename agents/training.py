@@ -457,3 +457,65 @@ def train(spec: RunSpec, progress: bool = True, on_start: Callable[[Run], None] 
     if on_start is not None:
         on_start(run)
     return run.train(progress)
+
+
+#: Every ``--algo`` of ``newtonpf train``: the SB3 runs, then imitation and the learned waypoints.
+ALGOS = (*SB3_RUNS, "bc", "dagger", "waypoint")
+
+
+def train_any(
+    algo: str,
+    env_id: str,
+    seed: int,
+    out: Path,
+    steps: int | None = None,
+    config: Path | None = None,
+    n_envs: int | None = None,
+    safety_filter: bool = False,
+    eval_freq: int | None = None,
+    eval_episodes: int = 50,
+    torch_threads: int = 1,
+    init: Path | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train (or resume) any algorithm of :data:`ALGOS`, as ``newtonpf train`` does; the run's result.
+
+    The result holds ``"out"``, ``"model"`` and, except for ``waypoint``, ``"best_model"``, plus the
+    ``"final"`` and ``"best"`` validation records.
+
+    Raises:
+        ValueError: For an unknown ``algo``, an option the algorithm does not take (``waypoint`` reads its
+            budget from its config: no ``steps``; imitation validates every round: no ``n_envs``,
+            ``safety_filter``, ``eval_freq`` or ``init``), or a bad spec.
+    """
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
+    if algo == "waypoint":
+        from agents.waypoints import train_waypoints
+
+        if n_envs is not None or safety_filter or eval_freq is not None or steps is not None or init is not None:
+            raise ValueError(
+                "--n-envs, --safety-filter, --eval-freq, --steps and --init are for RL; waypoint reads n_scenes from its config"
+            )
+        return train_waypoints(env_id, seed, out, config, eval_episodes, progress)
+    if algo in ("bc", "dagger"):
+        from agents.imitation import ImitationSpec, train_imitation
+
+        if n_envs is not None or safety_filter or eval_freq is not None or init is not None:
+            raise ValueError(f"--n-envs, --safety-filter, --eval-freq and --init are for RL; {algo} validates every round")
+        return train_imitation(ImitationSpec(algo, env_id, seed, out, steps, config, eval_episodes, torch_threads), progress)
+    spec = RunSpec(
+        algo,
+        env_id,
+        seed,
+        out,
+        steps=steps,
+        config=config,
+        n_envs=n_envs,
+        safety_filter=safety_filter,
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+        torch_threads=torch_threads,
+        init=init,
+    )
+    return train(spec, progress=progress)

@@ -313,6 +313,11 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
         return self._q.copy()
 
     @property
+    def last_joint_step(self) -> NDArray[np.float64]:
+        """``(n,)`` the last tick's measured joint step :math:`q_t - q_{t-1}` [rad], float64; zeros after reset."""
+        return self._last_step.copy()
+
+    @property
     def dt(self) -> float:
         """Duration of one control tick [s]."""
         return self.substeps * self.timestep

@@ -163,7 +163,8 @@ def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Pa
     plain = evaluate("NewtonPF/PlanarReachEasy-v1", "newton", episodes=1, seed=11, progress=False, lookahead=0)
     assert plain["lookahead"] == 0 and plain["plan_time_ms"] is None and plain["routes"] is None
     assert plain["per_episode"][0]["route"] is None
-    strip = lambda s: [{k: v for k, v in e.items() if k != "median_step_time_us"} for e in s["per_episode"]]  # noqa: E731
+    timings = ("median_step_time_us", "p95_step_time_us")
+    strip = lambda s: [{k: v for k, v in e.items() if k not in timings} for e in s["per_episode"]]  # noqa: E731
     assert strip(first) == strip(second)  # only the timings differ between runs
 
 

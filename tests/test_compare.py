@@ -1,0 +1,206 @@
+"""``newtonpf compare``: cells, persistence, both backends, and agreement with ``newtonpf eval``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from agents import comparison
+from agents.comparison import Cell, Settings, build_cells, run_comparison, write_outputs
+from agents.comparison_report import FIGURES, build_rows, figure
+from agents.evaluation import evaluate
+from agents.statistics import bootstrap_interval
+
+EASY = "NewtonPF/PlanarReachEasy-v1"
+#: Figures that are timings: they depend on the machine's load, not on the method.
+TIMINGS = ("time_median_us", "time_p95_us")
+SETTINGS = Settings(episodes=3)
+
+
+def _untimed(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{**row, "figures": {k: v for k, v in row["figures"].items() if k not in TIMINGS}} for row in rows]
+
+
+def _episodes(document: dict[str, Any]) -> list[dict[str, Any]]:
+    timed = ("median_step_time_us", "p95_step_time_us")
+    return [{k: v for k, v in e.items() if k not in timed} for e in document["summary"]["per_episode"]]
+
+
+def test_build_cells_orders_controllers_then_learned_and_names_bad_input() -> None:
+    cells = build_cells([EASY], ["ppo"], ["newton_reactive", "gradient"], seeds=[0, 1], safety_filter="both")
+    assert [(c.method, c.seed, c.safety_filter) for c in cells] == [
+        ("newton_reactive", 0, False),
+        ("gradient", 0, False),
+        ("ppo", 0, False),
+        ("ppo", 0, True),
+        ("ppo", 1, False),
+        ("ppo", 1, True),
+    ]
+    assert len({c.key for c in cells}) == len(cells)
+    with pytest.raises(ValueError, match="NewtonPF/Nope"):
+        build_cells(["NewtonPF/Nope"], None, ["newton"])
+    with pytest.raises(ValueError, match="'annealing'"):
+        build_cells([EASY], None, ["annealing"])
+    with pytest.raises(ValueError, match="'a2c'"):
+        build_cells([EASY], ["a2c"], [])
+    with pytest.raises(ValueError, match="distinct"):
+        build_cells([EASY], ["ppo"], [], seeds=[1, 1])
+    with pytest.raises(ValueError, match="no shipped sac agent"):
+        build_cells([EASY], ["sac"], [], pretrained=True)
+    shipped = build_cells([EASY], None, [], pretrained=True)
+    assert [(c.method, c.pretrained, c.kind) for c in shipped] == [("ppo", "ppo-easy", "pretrained")]
+    with pytest.raises(ValueError, match="test_seed"):
+        Settings(test_seed=5)
+
+
+def test_a_controller_cell_gives_the_metrics_of_newtonpf_eval(tmp_path: Path) -> None:
+    (document,) = run_comparison(tmp_path, [Cell(EASY, "newton_paper")], SETTINGS, progress=False)
+    assert document["status"] == "done"
+    direct = evaluate(EASY, "newton", SETTINGS.episodes, SETTINGS.test_seed, progress=False, lookahead=0, gains="paper")
+    assert _episodes(document) == _episodes({"summary": direct})
+    for key in ("success_rate", "collision_rate", "mean_return", "mean_steps", "mean_cost", "min_clearance"):
+        assert document["summary"][key] == direct[key]
+    assert document["versions"]["gym-newtonpf"]
+
+
+def test_both_backends_give_the_same_figures(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    cells = build_cells([EASY], ["ppo"], ["newton_reactive"], pretrained=True)
+    local = run_comparison(tmp_path / "local", cells, SETTINGS, "local", workers=2, progress=False)
+    ray = run_comparison(tmp_path / "ray", cells, SETTINGS, "ray", workers=2, progress=False)
+    assert all(d["status"] == "done" for d in local + ray)
+    assert [_episodes(d) for d in local] == [_episodes(d) for d in ray]
+    assert _untimed(build_rows(local)) == _untimed(build_rows(ray))
+
+
+def test_a_rerun_skips_finished_cells_and_ends_where_an_uninterrupted_run_does(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cells = [Cell(EASY, "newton_reactive"), Cell(EASY, "gradient")]
+    real = comparison.execute_cell
+    calls: list[str] = []
+
+    def interrupted(cell: Cell, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        if cell.method == "gradient":
+            raise KeyboardInterrupt  # the run is killed in its second cell
+        calls.append(cell.key)
+        return real(cell, *args, **kwargs)
+
+    monkeypatch.setattr(comparison, "execute_cell", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_comparison(tmp_path / "killed", cells, SETTINGS, progress=False)
+    assert calls == [cells[0].key]
+    first = comparison.cell_path(tmp_path / "killed", cells[0], SETTINGS).read_text()
+
+    def counted(cell: Cell, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        calls.append(cell.key)
+        return real(cell, *args, **kwargs)
+
+    monkeypatch.setattr(comparison, "execute_cell", counted)
+    resumed = run_comparison(tmp_path / "killed", cells, SETTINGS, progress=False)
+    assert calls == [cells[0].key, cells[1].key]  # the finished cell was not run again
+    assert comparison.cell_path(tmp_path / "killed", cells[0], SETTINGS).read_text() == first
+    whole = run_comparison(tmp_path / "whole", cells, SETTINGS, progress=False)
+    assert _untimed(build_rows(resumed)) == _untimed(build_rows(whole))
+
+
+def test_a_failing_cell_is_recorded_and_the_others_go_on(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import agents.training
+
+    def broken(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        raise RuntimeError("out of disk")
+
+    monkeypatch.setattr(agents.training, "train_any", broken)
+    cells = [Cell(EASY, "ppo", seed=0), Cell(EASY, "newton_reactive")]
+    documents = run_comparison(tmp_path, cells, SETTINGS, progress=False)
+    assert [d["status"] for d in documents] == ["failed", "done"]
+    assert "out of disk" in documents[0]["error"]
+    rows = build_rows(documents)
+    assert rows[0]["failed"] == [{"seed": 0, "error": "RuntimeError: out of disk"}]
+    assert all(value is None for value in rows[0]["figures"].values())
+    assert rows[1]["figures"]["success"] is not None
+
+
+def test_a_trained_cell_trains_then_scores_its_best_checkpoint(tmp_path: Path) -> None:
+    cell = Cell(EASY, "ppo", seed=0)
+    settings = Settings(episodes=2, steps=256, eval_episodes=1, eval_freq=128)
+    (document,) = run_comparison(tmp_path, [cell], settings, progress=False)
+    assert document["status"] == "done", document.get("traceback")
+    training = document["training"]
+    assert training["steps"] == 256 and training["metrics"][-1]["timesteps"] >= 256
+    assert Path(training["folder"], "best_model.zip").is_file()
+    assert document["summary"]["controller"].endswith("best_model.zip")
+    paths = write_outputs(tmp_path, [document], settings, gif=False)
+    assert "learning_curves" in paths and paths["learning_curves"].stat().st_size > 0
+
+
+def test_figures_are_means_of_per_seed_statistics() -> None:
+    rng = np.random.default_rng(3)
+    cells = [
+        {"summary": {"per_episode": [{"min_clearance": float(c), "success": True} for c in rng.normal(0.03, 0.01, 40)]}}
+        for _ in range(3)
+    ]
+    per_seed = [np.array([e["min_clearance"] for e in c["summary"]["per_episode"]]) for c in cells]
+    p05 = figure(cells, "min_clearance_p05")
+    assert p05 is not None
+    assert p05["mean"] == pytest.approx(np.mean([np.percentile(v, 5) for v in per_seed]))
+    assert p05["ci95"][0] <= p05["mean"] <= p05["ci95"][1]
+    mean = figure(cells, "min_clearance")
+    assert mean is not None and mean["mean"] == pytest.approx(np.mean([v.mean() for v in per_seed]))
+    assert set(FIGURES) >= {"success", "collision", "cost", "steps_to_goal", "path_length", "oscillation"}
+
+
+def test_the_percentile_bootstrap_covers_a_known_quantile() -> None:
+    # The 10th percentile of N(0, 1) is -1.2816; 200 samples of 150 episodes each.
+    rng = np.random.default_rng(11)
+    true = -1.2815515655446004
+    hits = 0
+    for trial in range(200):
+        sample = rng.normal(size=150)
+        _, (low, high) = bootstrap_interval(
+            [sample], resamples=400, seed=trial, statistic=lambda v: np.percentile(v, 10, axis=-1)
+        )
+        hits += low <= true <= high
+    assert 0.88 <= hits / 200 <= 0.99
+
+
+def test_the_cli_writes_the_table_and_refuses_a_budget_with_pretrained(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from agents.cli import main
+
+    with pytest.raises(SystemExit) as error:
+        main(["compare", "--pretrained", "--steps", "10", "--out", str(tmp_path)])
+    assert error.value.code == 2
+    assert "--steps" in capsys.readouterr().err
+    code = main(
+        ["compare", "--envs", EASY, "--controllers", "newton_reactive", "--episodes", "2", "--out", str(tmp_path), "--quiet"]
+    )
+    assert code == 0
+    assert "newton_reactive" in capsys.readouterr().out
+    document = json.loads((tmp_path / "comparison.json").read_text())
+    assert document["rows"][0]["method"] == "newton_reactive"
+    assert "| newton_reactive | off | 1 x 2 |" in (tmp_path / "comparison.md").read_text()
+    assert (tmp_path / "success_vs_clearance.png").is_file()
+
+
+def test_budgets_are_one_for_all_or_one_per_algorithm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from agents.cli import main
+
+    per_algo = Settings(steps={"ppo": 1000, "sac": 50})
+    assert (per_algo.budget("ppo"), per_algo.budget("sac"), per_algo.budget("td3")) == (1000, 50, None)
+    assert Settings(steps=300).budget("waypoint") is None  # its budget is its config's training scenes
+    assert per_algo.tag(Cell(EASY, "ppo")) != per_algo.tag(Cell(EASY, "sac"))
+    with pytest.raises(ValueError, match="'a2c'"):
+        Settings(steps={"a2c": 10})
+    with pytest.raises(ValueError, match="steps\\['ppo'\\]"):
+        Settings(steps={"ppo": 0})
+    for bad in (["ppo=many"], ["ppo=10", "20"], ["ten"]):
+        with pytest.raises(SystemExit) as error:
+            main(["compare", "--envs", EASY, "--agents", "ppo", "--steps", *bad, "--out", str(tmp_path)])
+        assert error.value.code == 2
+        assert "--steps" in capsys.readouterr().err
