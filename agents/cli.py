@@ -324,7 +324,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=list(CONTROLLER_METHODS),
         help=f"controllers, from {', '.join(CONTROLLER_METHODS)} (default: all)",
     )
-    comparison.add_argument("--seeds", nargs="+", type=int, default=[0], help="training seeds (default: 0)")
+    comparison.add_argument(
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=[0],
+        help="training seeds of trained cells; a shipped agent has its own (default: 0)",
+    )
     comparison.add_argument(
         "--episodes", type=int, default=DEFAULT_EPISODES, help=f"test episodes per cell (default: {DEFAULT_EPISODES})"
     )

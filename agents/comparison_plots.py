@@ -37,9 +37,18 @@ def _pyplot() -> Any:
     return plt
 
 
+def _legend(fig: Any, axes: Any) -> None:
+    """One legend for the figure, right of the panels, with every label of every panel once."""
+    seen: dict[str, Any] = {}
+    for ax in np.ravel(axes):
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(label, handle)
+    if seen:
+        fig.legend(seen.values(), seen.keys(), fontsize=7, loc="outside right center")
+
+
 def _save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     _pyplot().close(fig)
     return path
 
@@ -66,7 +75,7 @@ def plot_success_vs_clearance(rows: Sequence[dict[str, Any]], path: Path, sweep:
 
     plt = _pyplot()
     envs, colours = _envs(rows), _colours(rows)
-    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 4.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 4.0), squeeze=False, layout="constrained")
     for ax, env_id in zip(axes[0], envs, strict=True):
         if sweep is not None:
             cells = sweep["cells"]
@@ -97,7 +106,7 @@ def plot_success_vs_clearance(rows: Sequence[dict[str, Any]], path: Path, sweep:
         ax.set_xlabel("p10 episode-min clearance [mm]")
         ax.set_ylim(-3, 103)
     axes[0, 0].set_ylabel("success [%]")
-    axes[0, -1].legend(fontsize=7, loc="best")
+    _legend(fig, axes)
     return _save(fig, path)
 
 
@@ -108,7 +117,7 @@ def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dic
         return None
     plt = _pyplot()
     envs, colours = _envs(rows), _colours(rows)
-    fig, axes = plt.subplots(2, len(envs), figsize=(4.6 * len(envs), 6.4), squeeze=False, sharex="col")
+    fig, axes = plt.subplots(2, len(envs), figsize=(4.6 * len(envs), 6.4), squeeze=False, sharex="col", layout="constrained")
     for column, env_id in enumerate(envs):
         top, bottom = axes[0, column], axes[1, column]
         for row in rows:
@@ -141,7 +150,7 @@ def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dic
         bottom.set_xlabel("env steps")
     axes[0, 0].set_ylabel("validation success [%]")
     axes[1, 0].set_ylabel("p10 episode-min clearance [mm]")
-    axes[0, -1].legend(fontsize=7, loc="best")
+    _legend(fig, axes)
     return _save(fig, path)
 
 
@@ -151,7 +160,7 @@ def plot_clearances(documents: Sequence[dict[str, Any]], rows: Sequence[dict[str
 
     plt = _pyplot()
     envs = _envs(rows)
-    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 4.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 4.0), squeeze=False, layout="constrained")
     for ax, env_id in zip(axes[0], envs, strict=True):
         labels, data = [], []
         for row in rows:
@@ -189,7 +198,7 @@ def plot_success_by_level(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     envs, colours = _envs(rows), _colours(rows)
     labels = list(colours)
     width = 0.8 / max(1, len(labels))
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(envs) + 0.25 * len(labels)), 3.8))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(envs) + 0.25 * len(labels)), 3.8), layout="constrained")
     for index, label in enumerate(labels):
         for position, env_id in enumerate(envs):
             row = next((r for r in rows if r["env_id"] == env_id and _label(r) == label), None)
@@ -199,13 +208,11 @@ def plot_success_by_level(rows: Sequence[dict[str, Any]], path: Path) -> Path:
             y = 100 * success["mean"]
             err = [[y - 100 * success["ci95"][0]], [100 * success["ci95"][1] - y]]
             x = position - 0.4 + width * (index + 0.5)
-            ax.bar(x, y, width, yerr=err, color=colours[label], capsize=2, label=label if position == 0 else None)
+            ax.bar(x, y, width, yerr=err, color=colours[label], capsize=2, label=label)
     ax.set_xticks(range(len(envs)), [e.split("/")[-1] for e in envs], fontsize=8)
     ax.set_ylabel("success [%]")
     ax.set_ylim(0, 105)
-    handles, names = ax.get_legend_handles_labels()
-    seen = dict(zip(names, handles, strict=True))
-    ax.legend(seen.values(), seen.keys(), fontsize=7, ncol=2)
+    _legend(fig, [ax])
     return _save(fig, path)
 
 

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.statistics import bootstrap_interval
+from agents.statistics import bootstrap_interval, wilson_interval
 
 #: Resamples of every bootstrap interval.
 RESAMPLES = 2000
@@ -171,13 +171,16 @@ COLUMNS = (
 
 def format_markdown(rows: Sequence[dict[str, Any]], settings: dict[str, Any]) -> str:
     """``comparison.md``: a table per env, every figure as mean [95 % CI]."""
+    total = int(settings["episodes"])
     lines = [
         "# Comparison",
         "",
         f"Test scenes: {settings['episodes']} episodes per cell, seeds {settings['test_seed']:,} to "
         f"{settings['test_seed'] + settings['episodes'] - 1:,}. Each figure is the mean over training seeds of "
         "the per-seed figure, with its 95 % hierarchical bootstrap interval (seeds, then episodes); "
-        "`n` gives the seeds x episodes it stands on.",
+        "`n` gives the seeds x episodes it stands on. A rate with no event at all (no collision) has the "
+        "degenerate bootstrap interval [0, 0]: resampling cannot draw an event that never happened. Its 95 % "
+        f"Wilson upper bound is {100 * wilson_interval(0, total)[1]:.2f} % for the {total:,} episodes of one seed.",
         "",
     ]
     for env_id in dict.fromkeys(r["env_id"] for r in rows):

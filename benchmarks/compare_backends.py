@@ -65,7 +65,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, required=True, help="where to write the figures")
     parser.add_argument("--cells", type=int, default=8, help="controller cells per run (default: 8)")
-    parser.add_argument("--episodes", type=int, default=20, help="test episodes per cell (default: 20)")
+    parser.add_argument("--episodes", type=int, default=100, help="test episodes per cell (default: 100)")
     parser.add_argument("--repeats", type=int, default=3, help="repeats; figures are medians (default: 3)")
     args = parser.parse_args()
     timed("local", 1, 1, 2)  # warm up: numba's cache, imports
