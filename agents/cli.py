@@ -145,6 +145,8 @@ def _budgets(values: Sequence[str] | None) -> int | dict[str, int] | None:
         algo, separator, steps = value.partition("=")
         if not separator:
             raise ValueError(f"--steps takes one N, or only ALGO=N entries, got {value!r}")
+        if algo in budgets:
+            raise ValueError(f"--steps names {algo!r} twice")
         try:
             budgets[algo] = int(steps)
         except ValueError:
@@ -158,6 +160,8 @@ def _compare(args: argparse.Namespace) -> int:
 
     if args.pretrained and args.steps is not None:
         raise ValueError("--steps is a training budget, and --pretrained trains nothing")
+    if args.pretrained and args.seeds is not None:
+        raise ValueError("--seeds are training seeds, and --pretrained trains nothing (a shipped agent has its card's)")
     if args.sweep is not None and not args.sweep.is_file():
         raise ValueError(f"--sweep {str(args.sweep)!r} is not a file (an expert-sweep's sweep.json)")
     settings = Settings(
@@ -167,7 +171,8 @@ def _compare(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         eval_freq=args.eval_freq,
     )
-    cells = build_cells(args.envs, args.agents, args.controllers, args.seeds, args.safety_filter, args.pretrained)
+    seeds = args.seeds if args.seeds is not None else [0]
+    cells = build_cells(args.envs, args.agents, args.controllers, seeds, args.safety_filter, args.pretrained)
     documents = run_comparison(args.out, cells, settings, args.backend, args.workers, args.ray_address, progress=not args.quiet)
     paths = write_outputs(args.out, documents, settings, args.sweep, gif=not args.no_gif)
     print(format_table(build_rows(documents)))
@@ -328,8 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds",
         nargs="+",
         type=int,
-        default=[0],
-        help="training seeds of trained cells; a shipped agent has its own (default: 0)",
+        help="training seeds of trained cells (default: 0); a shipped agent has its own",
     )
     comparison.add_argument(
         "--episodes", type=int, default=DEFAULT_EPISODES, help=f"test episodes per cell (default: {DEFAULT_EPISODES})"

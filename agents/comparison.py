@@ -51,6 +51,7 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,10 @@ FILTER_MODES = {"off": (False,), "on": (True,), "both": (False, True)}
 BACKENDS = ("local", "ray")
 #: Test episodes per cell by default: the README's main command fits in 10 minutes on 2 cores.
 DEFAULT_EPISODES = 200
+#: Algorithms whose training takes no safety filter and no validation interval (they validate every round).
+IMITATION_AND_WAYPOINT = ("bc", "dagger", "waypoint")
+#: The shipped agent that ``ppo_from_dagger`` cells fine-tune.
+INIT_AGENT = "dagger-medium"
 #: Seconds between two reads of a training run's checkpoint for its progress bar.
 POLL_S = 2.0
 
@@ -139,6 +144,8 @@ class Settings:
             for algo, steps in self.steps.items():
                 if algo not in ALGOS:
                     raise ValueError(f"steps names algorithms of {', '.join(ALGOS)}, got {algo!r}")
+                if algo == "waypoint":
+                    raise ValueError("waypoint takes no steps: its budget is its config's n_scenes")
                 check_positive_int(f"steps[{algo!r}]", steps)
         elif self.steps is not None:
             check_positive_int("steps", self.steps)
@@ -160,7 +167,7 @@ class Settings:
         if cell.kind == "trained":
             budget = self.budget(cell.method)
             tag += f"_steps{budget if budget is not None else 'config'}_v{self.eval_episodes}"
-            if self.eval_freq is not None:
+            if self.eval_freq is not None and cell.method not in IMITATION_AND_WAYPOINT:
                 tag += f"_f{self.eval_freq}"
         return tag
 
@@ -178,10 +185,13 @@ def shipped_agents() -> dict[tuple[str, str], dict[str, Any]]:
     """The shipped agents' cards by ``(env_id, algo)``."""
     from agents.loading import PRETRAINED_DIR, pretrained_names
 
-    cards = {}
+    cards: dict[tuple[str, str], dict[str, Any]] = {}
     for name in pretrained_names():
         card = json.loads((PRETRAINED_DIR / name / "card.json").read_text())
-        cards[(card["env_id"], card["algo"])] = card
+        key = (card["env_id"], card["algo"])
+        if key in cards:
+            raise ValueError(f"two shipped {key[1]} agents for {key[0]}: {cards[key]['name']} and {name}; keep one")
+        cards[key] = card
     return cards
 
 
@@ -265,8 +275,20 @@ def cell_path(out: Path, cell: Cell, settings: Settings) -> Path:
 
 
 def run_folder(out: Path, cell: Cell, settings: Settings) -> Path:
-    """A trained cell's ``newtonpf train`` folder."""
-    return out / "runs" / f"{cell.key}_{settings.tag(cell)}"
+    """A trained cell's ``newtonpf train`` folder, named by what its training depends on alone.
+
+    The test settings stay out of it, so that scoring on more episodes reuses the run; the safety
+    filter and the validation interval only where the training uses them (RL).
+    """
+    rl = cell.method not in IMITATION_AND_WAYPOINT
+    budget = settings.budget(cell.method)
+    name = f"{cell.env_id.split('/')[-1]}_{cell.method}_s{cell.seed}{'_filter' if cell.safety_filter and rl else ''}"
+    name += f"_steps{budget if budget is not None else 'config'}_v{settings.eval_episodes}"
+    if rl and settings.eval_freq is not None:
+        name += f"_f{settings.eval_freq}"
+    if cell.method == "ppo_from_dagger":
+        name += f"_init{_model_digest(INIT_AGENT)}"
+    return out / "runs" / name
 
 
 Reporter = Callable[[str, str, int, int | None], None]
@@ -308,21 +330,22 @@ def _train_cell(cell: Cell, settings: Settings, folder: Path, report: Reporter |
             from agents.loading import PRETRAINED_DIR
 
             # The fine-tuning starts from the shipped DAgger learner: a cell trains one algorithm.
-            init = PRETRAINED_DIR / "dagger-medium" / "model.zip"
+            init = PRETRAINED_DIR / INIT_AGENT / "model.zip"
         result = train_any(
             cell.method,
             cell.env_id,
             cell.seed,
             folder,
             steps=steps,
-            safety_filter=cell.safety_filter and cell.method not in ("bc", "dagger", "waypoint"),
+            safety_filter=cell.safety_filter and cell.method not in IMITATION_AND_WAYPOINT,
             eval_episodes=settings.eval_episodes,
-            eval_freq=settings.eval_freq if cell.method not in ("bc", "dagger", "waypoint") else None,
+            eval_freq=settings.eval_freq if cell.method not in IMITATION_AND_WAYPOINT else None,
             init=init,
             progress=False,
         )
     finally:
         stop.set()
+        poller.join()
     metrics_path = folder / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else []
     config = json.loads((folder / "config.json").read_text())
@@ -478,6 +501,8 @@ def run_comparison(
     check_positive_int("workers", workers)
     if ray_address is not None and backend != "ray":
         raise ValueError(f"--ray-address goes with --backend ray, got backend {backend!r}")
+    # Absolute: a Ray worker resolves a relative path against its own working folder.
+    out = out.resolve()
     (out / "cells").mkdir(parents=True, exist_ok=True)
 
     def finished(cell: Cell) -> bool:
@@ -531,22 +556,31 @@ def _run_pool(
     # Spawned, not forked: a fork of a process that runs threads (torch's, numba's, tqdm's monitor) can inherit a
     # held lock and hang; the suite did, once another test had started torch.
     context = multiprocessing.get_context("spawn")
-    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool:
+    with context.Manager() as manager:
         queue = manager.Queue()
+        # Not a with-block: leaving one waits for every queued cell, so a Ctrl-C would run them all and lose them.
+        pool = ProcessPoolExecutor(workers, mp_context=context)
         futures: dict[Future[dict[str, Any]], Cell] = {
             pool.submit(execute_cell, cell, settings, str(out), queue): cell for cell in todo
         }
         pending = set(futures)
-        while pending:
-            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            _drain(queue, bars)
-            for future in done:
-                cell = futures[future]
-                try:
-                    document = future.result()
-                except Exception as error:  # the worker process died (out of memory, killed)
-                    document = _failure(cell, settings, error)
-                record(cell, document)
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                _drain(queue, bars)
+                for future in done:
+                    try:
+                        document = future.result()
+                    except BrokenProcessPool as error:
+                        # A worker died (out of memory, killed): every pending future fails with it, most of them
+                        # never started. Keep what finished and stop; a rerun goes on from there.
+                        raise RuntimeError(
+                            f"a worker process died ({error}); the finished cells are kept in {out / 'cells'}, "
+                            "rerun the same command to go on"
+                        ) from error
+                    record(futures[future], document)
+        finally:
+            pool.shutdown(wait=not pending, cancel_futures=True)
 
 
 def _run_ray(

@@ -88,7 +88,13 @@ def plot_success_vs_clearance(rows: Sequence[dict[str, Any]], path: Path, sweep:
                 )
                 if front:
                     name = "lookahead" if lookahead else "reactive"
-                    ax.plot(*zip(*front, strict=True), style, color="0.6", lw=1.0, label=f"Newton gain sweep ({name})")
+                    ax.plot(
+                        *zip(*front, strict=True),
+                        style,
+                        color="0.6",
+                        lw=1.0,
+                        label=f"Newton gain sweep, {name} (validation scenes)",
+                    )
         for row in rows:
             if row["env_id"] != env_id:
                 continue
@@ -112,7 +118,15 @@ def plot_success_vs_clearance(rows: Sequence[dict[str, Any]], path: Path, sweep:
 
 def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], path: Path) -> Path | None:
     """Validation success and p10 clearance against env steps per trained method; ``None`` without trained cells."""
-    trained = [d for d in documents if d["status"] == "done" and d.get("training") and d["training"]["metrics"]]
+    # Runs measured in env steps: a waypoint run's one record counts training scenes instead.
+    trained = [
+        d
+        for d in documents
+        if d["status"] == "done"
+        and d.get("training")
+        and d["training"]["metrics"]
+        and all("timesteps" in m for m in d["training"]["metrics"])
+    ]
     if not trained:
         return None
     plt = _pyplot()
@@ -143,7 +157,9 @@ def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dic
                 curves = np.array(
                     [[np.nan if m[key] is None else scale * m[key] for m in d["training"]["metrics"][:length]] for d in runs]
                 )
-                ax.plot(steps, np.nanmean(curves, axis=0), color=colours[label], label=f"{label} ({len(runs)} seeds)")
+                # Markers: a run validated once (BC) is a single point, which a line alone would not show.
+                mean = np.nanmean(curves, axis=0)
+                ax.plot(steps, mean, color=colours[label], marker="o", ms=3, label=f"{label} ({len(runs)} seeds)")
                 if len(runs) > 1:
                     ax.fill_between(steps, np.nanmin(curves, axis=0), np.nanmax(curves, axis=0), color=colours[label], alpha=0.2)
         top.set_title(env_id.split("/")[-1], fontsize=9)
@@ -251,7 +267,8 @@ def write_side_by_side_gif(documents: Sequence[dict[str, Any]], rows: Sequence[d
         panels = []
         left = make_env(env_id, render_mode="rgb_array")
         try:
-            policy = make_policy(controller, left, seed, lookahead, gains)
+            # Seeded as the evaluation seeded it (its first test seed), so that the lookahead draws the same waypoints.
+            policy = make_policy(controller, left, int(expert["summary"]["seed"]), lookahead, gains)
             panels.append(episode_frames(left, policy, seed, every=2, overlay=True, title=expert_name))
         finally:
             left.close()
@@ -288,5 +305,9 @@ def write_plots(
         "success_by_level": plot_success_by_level(rows, out / "success_by_level.png"),
     }
     if gif:
-        paths["side_by_side"] = write_side_by_side_gif(documents, rows, out / "side_by_side.gif")
+        try:
+            paths["side_by_side"] = write_side_by_side_gif(documents, rows, out / "side_by_side.gif")
+        except (OSError, ValueError) as error:
+            # A trained cell's model may live on the Ray node that trained it; the figures above stand without it.
+            print(f"side_by_side.gif skipped: {error}")
     return {name: path for name, path in paths.items() if path is not None}

@@ -164,8 +164,8 @@ COLUMNS = (
     ("steps to goal", "steps_to_goal", 1.0, 0),
     ("path [m]", "path_length", 1.0, 2),
     ("oscillation", "oscillation", 1.0, 3),
-    ("time/action median [us]", "time_median_us", 1.0, 0),
-    ("time/action p95 [us]", "time_p95_us", 1.0, 0),
+    ("time/action, episode median [us]", "time_median_us", 1.0, 0),
+    ("time/action, episode p95 [us]", "time_p95_us", 1.0, 0),
 )
 
 
@@ -180,7 +180,9 @@ def format_markdown(rows: Sequence[dict[str, Any]], settings: dict[str, Any]) ->
         "the per-seed figure, with its 95 % hierarchical bootstrap interval (seeds, then episodes); "
         "`n` gives the seeds x episodes it stands on. A rate with no event at all (no collision) has the "
         "degenerate bootstrap interval [0, 0]: resampling cannot draw an event that never happened. Its 95 % "
-        f"Wilson upper bound is {100 * wilson_interval(0, total)[1]:.2f} % for the {total:,} episodes of one seed.",
+        f"Wilson upper bound is {100 * wilson_interval(0, total)[1]:.2f} % for the {total:,} episodes of one seed. "
+        "Decision times are each episode's median and 95th percentile per action, averaged over the episodes: "
+        "the first action's planning shows in an episode's p95 only where the episode is short.",
         "",
     ]
     for env_id in dict.fromkeys(r["env_id"] for r in rows):
@@ -210,7 +212,7 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     """A terminal table: success, collisions, clearance and decision time per row."""
     header = (
         f"{'env':<22} {'method':<18} {'filter':<6} {'n':>9} {'success [%]':>20} {'collisions [%]':>20} "
-        f"{'p05 clear [mm]':>20} {'p95 time [us]':>14}"
+        f"{'p05 clear [mm]':>20} {'ep. p95 time [us]':>17}"
     )
     lines = [header, "-" * len(header)]
     for row in rows:
@@ -220,6 +222,6 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
         lines.append(
             f"{row['env_id'].split('/')[-1]:<22} {row['method']:<18} {'on' if row['safety_filter'] else 'off':<6} "
             f"{len(row['seeds'])}x{row['episodes']:<7} {_fmt(f['success'], 100.0):>20} {_fmt(f['collision'], 100.0):>20} "
-            f"{_fmt(f['min_clearance_p05'], 1000.0):>20} {time_text:>14}"
+            f"{_fmt(f['min_clearance_p05'], 1000.0):>20} {time_text:>17}"
         )
     return "\n".join(lines)

@@ -527,11 +527,12 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             }
             record["wall_s"] = round(time.perf_counter() - clock, 1)
             metrics.append(record)
-            bar.write(
-                f"round {record['round']}: {record['timesteps']} steps, {record['pairs']} pairs, "
-                f"held-out rmse {record['heldout_action_rmse']:.3f}, validation success {record['success_rate']:.2f}, "
-                f"collisions {record['collision_rate']:.2f}"
-            )
+            if progress:
+                bar.write(
+                    f"round {record['round']}: {record['timesteps']} steps, {record['pairs']} pairs, "
+                    f"held-out rmse {record['heldout_action_rmse']:.3f}, validation success {record['success_rate']:.2f}, "
+                    f"collisions {record['collision_rate']:.2f}"
+                )
             best = max(metrics[:-1], key=_score) if len(metrics) > 1 else None
             if best is None or _score(record) > _score(best):
                 save_model(model, out / "best_model.zip")

@@ -12,7 +12,6 @@ import pytest
 from agents import comparison
 from agents.comparison import Cell, Settings, build_cells, run_comparison, write_outputs
 from agents.comparison_report import FIGURES, build_rows, figure
-from agents.evaluation import evaluate
 from agents.statistics import bootstrap_interval
 
 EASY = "NewtonPF/PlanarReachEasy-v1"
@@ -57,12 +56,21 @@ def test_build_cells_orders_controllers_then_learned_and_names_bad_input() -> No
         Settings(test_seed=5)
 
 
-def test_a_controller_cell_gives_the_metrics_of_newtonpf_eval(tmp_path: Path) -> None:
-    (document,) = run_comparison(tmp_path, [Cell(EASY, "newton_paper")], SETTINGS, progress=False)
+@pytest.mark.parametrize(("method", "flags"), [("newton_paper", ["--gains", "paper"]), ("gradient", ["--gains", "margin"])])
+def test_a_controller_cell_gives_the_metrics_of_newtonpf_eval(tmp_path: Path, method: str, flags: list[str]) -> None:
+    from agents.cli import main
+
+    (document,) = run_comparison(tmp_path, [Cell(EASY, method)], SETTINGS, progress=False)
     assert document["status"] == "done"
-    direct = evaluate(EASY, "newton", SETTINGS.episodes, SETTINGS.test_seed, progress=False, lookahead=0, gains="paper")
+    controller = comparison.CONTROLLER_METHODS[method][0]
+    code = main(
+        ["eval", "--env", EASY, "--controller", controller, "--lookahead", "0", *flags, "--episodes", str(SETTINGS.episodes),
+         "--seed", str(SETTINGS.test_seed), "--json", str(tmp_path / "eval.json"), "--quiet"]
+    )  # fmt: skip
+    assert code == 0
+    direct = json.loads((tmp_path / "eval.json").read_text())
     assert _episodes(document) == _episodes({"summary": direct})
-    for key in ("success_rate", "collision_rate", "mean_return", "mean_steps", "mean_cost", "min_clearance"):
+    for key in ("success_rate", "collision_rate", "mean_return", "mean_steps", "mean_cost", "min_clearance", "gains"):
         assert document["summary"][key] == direct[key]
     assert document["versions"]["gym-newtonpf"]
 
@@ -177,6 +185,9 @@ def test_the_cli_writes_the_table_and_refuses_a_budget_with_pretrained(
         main(["compare", "--pretrained", "--steps", "10", "--out", str(tmp_path)])
     assert error.value.code == 2
     assert "--steps" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["compare", "--pretrained", "--seeds", "1", "--out", str(tmp_path)])
+    assert "--seeds" in capsys.readouterr().err
     code = main(
         ["compare", "--envs", EASY, "--controllers", "newton_reactive", "--episodes", "2", "--out", str(tmp_path), "--quiet"]
     )
@@ -199,8 +210,39 @@ def test_budgets_are_one_for_all_or_one_per_algorithm(tmp_path: Path, capsys: py
         Settings(steps={"a2c": 10})
     with pytest.raises(ValueError, match="steps\\['ppo'\\]"):
         Settings(steps={"ppo": 0})
-    for bad in (["ppo=many"], ["ppo=10", "20"], ["ten"]):
+    with pytest.raises(ValueError, match="waypoint takes no steps"):
+        Settings(steps={"waypoint": 10})
+    for bad in (["ppo=many"], ["ppo=10", "20"], ["ten"], ["ppo=10", "ppo=20"]):
         with pytest.raises(SystemExit) as error:
             main(["compare", "--envs", EASY, "--agents", "ppo", "--steps", *bad, "--out", str(tmp_path)])
         assert error.value.code == 2
         assert "--steps" in capsys.readouterr().err
+
+
+def test_learning_curves_leave_out_runs_not_measured_in_env_steps(tmp_path: Path) -> None:
+    from agents.comparison_plots import plot_learning_curves
+
+    def document(method: str, metrics: list[dict[str, Any]]) -> dict[str, Any]:
+        episodes = [{"seed": 1, "success": True, "collision": False, "steps": 5, "min_clearance": 0.03, "path_length": 1.0,
+                     "oscillation_index": 0.0, "cost": 0.0, "median_step_time_us": 1.0, "p95_step_time_us": 2.0}]  # fmt: skip
+        cell = {"env_id": EASY, "method": method, "seed": 0, "safety_filter": False, "pretrained": None}
+        return {"cell": cell, "kind": "trained", "status": "done", "summary": {"per_episode": episodes},
+                "training": {"metrics": metrics, "steps": None}}  # fmt: skip
+
+    waypoint = document("waypoint", [{"scenes": 2000, "success_rate": 0.8, "min_clearance_p10": 0.02}])
+    rows = build_rows([waypoint])
+    assert plot_learning_curves([waypoint], rows, tmp_path / "none.png") is None
+    ppo = document("ppo", [{"timesteps": t, "success_rate": 0.0, "min_clearance_p10": 0.01} for t in (10, 20)])
+    path = plot_learning_curves([waypoint, ppo], build_rows([waypoint, ppo]), tmp_path / "curves.png")
+    assert path is not None and path.stat().st_size > 0
+
+
+def test_the_run_folder_depends_on_training_inputs_only() -> None:
+    out = Path("/nowhere")
+    cell = Cell(EASY, "ppo", seed=1)
+    assert comparison.run_folder(out, cell, Settings(episodes=3)) == comparison.run_folder(out, cell, Settings(episodes=1100))
+    assert comparison.run_folder(out, cell, Settings(steps=10)) != comparison.run_folder(out, cell, Settings(steps=20))
+    bc, bc_filtered = Cell(EASY, "bc"), Cell(EASY, "bc", safety_filter=True)
+    # BC trains without the filter (it is scored behind it): both cells share one run.
+    assert comparison.run_folder(out, bc, SETTINGS) == comparison.run_folder(out, bc_filtered, SETTINGS)
+    assert comparison.cell_path(out, bc, SETTINGS) != comparison.cell_path(out, bc_filtered, SETTINGS)
