@@ -277,12 +277,13 @@ def cell_path(out: Path, cell: Cell, settings: Settings) -> Path:
 def run_folder(out: Path, cell: Cell, settings: Settings) -> Path:
     """A trained cell's ``newtonpf train`` folder, named by what its training depends on alone.
 
-    The test settings stay out of it, so that scoring on more episodes reuses the run; the safety
-    filter and the validation interval only where the training uses them (RL).
+    The test settings stay out of it, so that scoring on more episodes reuses the run; the validation
+    interval only where the training uses it (RL). The safety filter always: imitation trains without it,
+    but a cell scored with and one without may run at once, and two trainings must never share a folder.
     """
     rl = cell.method not in IMITATION_AND_WAYPOINT
     budget = settings.budget(cell.method)
-    name = f"{cell.env_id.split('/')[-1]}_{cell.method}_s{cell.seed}{'_filter' if cell.safety_filter and rl else ''}"
+    name = f"{cell.env_id.split('/')[-1]}_{cell.method}_s{cell.seed}{'_filter' if cell.safety_filter else ''}"
     name += f"_steps{budget if budget is not None else 'config'}_v{settings.eval_episodes}"
     if rl and settings.eval_freq is not None:
         name += f"_f{settings.eval_freq}"

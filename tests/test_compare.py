@@ -243,6 +243,8 @@ def test_the_run_folder_depends_on_training_inputs_only() -> None:
     assert comparison.run_folder(out, cell, Settings(episodes=3)) == comparison.run_folder(out, cell, Settings(episodes=1100))
     assert comparison.run_folder(out, cell, Settings(steps=10)) != comparison.run_folder(out, cell, Settings(steps=20))
     bc, bc_filtered = Cell(EASY, "bc"), Cell(EASY, "bc", safety_filter=True)
-    # BC trains without the filter (it is scored behind it): both cells share one run.
-    assert comparison.run_folder(out, bc, SETTINGS) == comparison.run_folder(out, bc_filtered, SETTINGS)
-    assert comparison.cell_path(out, bc, SETTINGS) != comparison.cell_path(out, bc_filtered, SETTINGS)
+    # The two may train at once in a pool: never in one folder, though BC trains without the filter either way.
+    assert comparison.run_folder(out, bc, SETTINGS) != comparison.run_folder(out, bc_filtered, SETTINGS)
+    # The validation interval is RL's alone.
+    assert comparison.run_folder(out, bc, SETTINGS) == comparison.run_folder(out, bc, Settings(episodes=3, eval_freq=500))
+    assert comparison.run_folder(out, cell, SETTINGS) != comparison.run_folder(out, cell, Settings(episodes=3, eval_freq=500))
