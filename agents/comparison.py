@@ -45,7 +45,6 @@ steps (read from its run's last checkpoint), then its test episodes.
 from __future__ import annotations
 
 import json
-import os
 import threading
 import time
 import traceback
@@ -59,6 +58,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from agents.seeds import TEST_SEED
+from agents.training import _write_json
 from controllers._validation import check_positive_int
 
 #: The controllers ``--controllers`` accepts: ``(controller, lookahead, gains)`` each (module docstring).
@@ -165,10 +165,20 @@ class Settings:
         if cell.kind == "pretrained":
             tag += f"_{_model_digest(cell.pretrained)}"
         if cell.kind == "trained":
-            budget = self.budget(cell.method)
-            tag += f"_steps{budget if budget is not None else 'config'}_v{self.eval_episodes}"
-            if self.eval_freq is not None and cell.method not in IMITATION_AND_WAYPOINT:
-                tag += f"_f{self.eval_freq}"
+            tag += f"_{self.training_tag(cell)}"
+        return tag
+
+    def training_tag(self, cell: Cell) -> str:
+        """What a trained cell's training depends on: budget, validation, and the fine-tuned start, if any.
+
+        The validation interval counts only where the training uses it (RL); imitation validates every round.
+        """
+        budget = self.budget(cell.method)
+        tag = f"steps{budget if budget is not None else 'config'}_v{self.eval_episodes}"
+        if self.eval_freq is not None and cell.method not in IMITATION_AND_WAYPOINT:
+            tag += f"_f{self.eval_freq}"
+        if cell.method == "ppo_from_dagger":
+            tag += f"_init{_model_digest(INIT_AGENT)}"
         return tag
 
 
@@ -181,13 +191,21 @@ def _model_digest(name: str | None) -> str:
     return hashlib.sha256((PRETRAINED_DIR / str(name) / "model.zip").read_bytes()).hexdigest()[:8]
 
 
+def read_shipped_card(name: str) -> dict[str, Any]:
+    """The ``card.json`` of the shipped agent ``name`` (:mod:`agents.pretrained` writes it)."""
+    from agents.loading import PRETRAINED_DIR
+
+    card: dict[str, Any] = json.loads((PRETRAINED_DIR / name / "card.json").read_text())
+    return card
+
+
 def shipped_agents() -> dict[tuple[str, str], dict[str, Any]]:
     """The shipped agents' cards by ``(env_id, algo)``."""
-    from agents.loading import PRETRAINED_DIR, pretrained_names
+    from agents.loading import pretrained_names
 
     cards: dict[tuple[str, str], dict[str, Any]] = {}
     for name in pretrained_names():
-        card = json.loads((PRETRAINED_DIR / name / "card.json").read_text())
+        card = read_shipped_card(name)
         key = (card["env_id"], card["algo"])
         if key in cards:
             raise ValueError(f"two shipped {key[1]} agents for {key[0]}: {cards[key]['name']} and {name}; keep one")
@@ -263,33 +281,19 @@ def build_cells(
     return cells
 
 
-def _write_atomically(path: Path, document: dict[str, Any]) -> None:
-    partial = path.with_suffix(".partial")
-    partial.write_text(json.dumps(document, indent=2, default=str) + "\n")
-    os.replace(partial, path)
-
-
 def cell_path(out: Path, cell: Cell, settings: Settings) -> Path:
     """Where ``cell``'s result lives in ``out``."""
     return out / "cells" / f"{cell.key}_{settings.tag(cell)}.json"
 
 
 def run_folder(out: Path, cell: Cell, settings: Settings) -> Path:
-    """A trained cell's ``newtonpf train`` folder, named by what its training depends on alone.
+    """A trained cell's ``newtonpf train`` folder, named by the cell and what its training depends on alone.
 
-    The test settings stay out of it, so that scoring on more episodes reuses the run; the validation
-    interval only where the training uses it (RL). The safety filter always: imitation trains without it,
-    but a cell scored with and one without may run at once, and two trainings must never share a folder.
+    The test settings stay out of it, so that scoring on more episodes reuses the run. The safety filter
+    stays in (it is in the cell's key): imitation trains without it, but a cell scored with and one without
+    may run at once, and two trainings must never share a folder.
     """
-    rl = cell.method not in IMITATION_AND_WAYPOINT
-    budget = settings.budget(cell.method)
-    name = f"{cell.env_id.split('/')[-1]}_{cell.method}_s{cell.seed}{'_filter' if cell.safety_filter else ''}"
-    name += f"_steps{budget if budget is not None else 'config'}_v{settings.eval_episodes}"
-    if rl and settings.eval_freq is not None:
-        name += f"_f{settings.eval_freq}"
-    if cell.method == "ppo_from_dagger":
-        name += f"_init{_model_digest(INIT_AGENT)}"
-    return out / "runs" / name
+    return out / "runs" / f"{cell.key}_{settings.training_tag(cell)}"
 
 
 Reporter = Callable[[str, str, int, int | None], None]
@@ -373,17 +377,7 @@ def execute_cell(cell: Cell, settings: Settings, out: str, report: Any = None) -
             report(key, stage, done, total)
 
     start = time.perf_counter()
-    document: dict[str, Any] = {
-        "cell": asdict(cell),
-        "kind": cell.kind,
-        "key": cell.key,
-        "settings": asdict(settings),
-        "versions": library_versions(),
-        "status": "failed",
-        "error": None,
-        "training": None,
-        "summary": None,
-    }
+    document = {**_failed_document(cell, settings, None), "versions": library_versions()}
     try:
         agent: str | None = None
         if cell.kind == "trained":
@@ -514,7 +508,7 @@ def run_comparison(
     bars = _Bars(len(cells), len(cells) - len(todo), progress)
 
     def record(cell: Cell, document: dict[str, Any]) -> None:
-        _write_atomically(cell_path(out, cell, settings), document)
+        _write_json(cell_path(out, cell, settings), document)
         bars.finish(cell.key, document["status"])
 
     try:
@@ -530,15 +524,15 @@ def run_comparison(
     return [json.loads(cell_path(out, cell, settings).read_text()) for cell in cells]
 
 
-def _failure(cell: Cell, settings: Settings, error: BaseException) -> dict[str, Any]:
-    """The document of a cell whose worker died (the cell itself never raises)."""
+def _failed_document(cell: Cell, settings: Settings, error: BaseException | None) -> dict[str, Any]:
+    """A cell's result document as it stands before the cell succeeds, or after ``error`` ended it."""
     return {
         "cell": asdict(cell),
         "kind": cell.kind,
         "key": cell.key,
         "settings": asdict(settings),
         "status": "failed",
-        "error": f"{type(error).__name__}: {error}",
+        "error": None if error is None else f"{type(error).__name__}: {error}",
         "training": None,
         "summary": None,
     }
@@ -616,7 +610,7 @@ def _run_ray(
                 try:
                     document = ray.get(ref)
                 except Exception as error:  # the task's worker died
-                    document = _failure(cell, settings, error)
+                    document = _failed_document(cell, settings, error)
                 record(cell, document)
         _drain(queue, bars)
     finally:
@@ -633,6 +627,6 @@ def write_outputs(
 
     rows = build_rows(documents)
     paths = {"json": out / "comparison.json", "markdown": out / "comparison.md"}
-    _write_atomically(paths["json"], {"settings": asdict(settings), "rows": rows, "cells": list(documents)})
+    _write_json(paths["json"], {"settings": asdict(settings), "rows": rows, "cells": list(documents)})
     paths["markdown"].write_text(format_markdown(rows, asdict(settings)))
     return {**paths, **write_plots(out, documents, rows, sweep, gif)}

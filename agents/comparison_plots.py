@@ -118,6 +118,8 @@ def plot_success_vs_clearance(rows: Sequence[dict[str, Any]], path: Path, sweep:
 
 def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], path: Path) -> Path | None:
     """Validation success and p10 clearance against env steps per trained method; ``None`` without trained cells."""
+    from agents.comparison_report import row_key
+
     # Runs measured in env steps: a waypoint run's one record counts training scenes instead.
     trained = [
         d
@@ -143,12 +145,7 @@ def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dic
                     if row["figures"][name] is not None:
                         ax.axhline(scale * row["figures"][name]["mean"], color=colours[label], ls=":", lw=1, label=label)
                 continue
-            runs = [
-                d
-                for d in trained
-                if (d["cell"]["env_id"], d["cell"]["method"], d["cell"]["safety_filter"])
-                == (env_id, row["method"], row["safety_filter"])
-            ]
+            runs = [d for d in trained if row_key(d) == (env_id, row["method"], row["safety_filter"])]
             if not runs:
                 continue
             length = min(len(d["training"]["metrics"]) for d in runs)

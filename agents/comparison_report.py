@@ -24,7 +24,6 @@ value left is ``None``. Failed cells count in no figure; the row says how many f
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -114,9 +113,9 @@ def _budget(documents: Sequence[dict[str, Any]]) -> str:
     if first["kind"] == "controller":
         return "-"
     if first["kind"] == "pretrained":
-        from agents.loading import PRETRAINED_DIR
+        from agents.comparison import read_shipped_card
 
-        card = json.loads((PRETRAINED_DIR / first["cell"]["pretrained"] / "card.json").read_text())
+        card = read_shipped_card(first["cell"]["pretrained"])
         return f"shipped {first['cell']['pretrained']}: {card['budget']}"
     steps = sorted({d["training"]["steps"] for d in documents if d.get("training")} - {None})
     if first["cell"]["method"] == "waypoint":

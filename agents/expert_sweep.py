@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from agents.seeds import VALIDATION_SEED
+from agents.training import _write_json
 from controllers.paper import PAPER_SETUP
 from controllers.potentials.params import PotentialParams, RepulsionParams
 
@@ -99,12 +99,6 @@ def run_cell(cell: SweepCell, episodes: int, seed: int) -> dict[str, Any]:
     return {"cell": cell.__dict__, **summary}
 
 
-def _write_atomically(path: Path, document: dict[str, Any]) -> None:
-    partial = path.with_suffix(".partial")
-    partial.write_text(json.dumps(document, indent=2) + "\n")
-    os.replace(partial, path)
-
-
 def run_sweep(
     out: Path,
     cells: Sequence[SweepCell],
@@ -125,13 +119,13 @@ def run_sweep(
     with tqdm(total=len(cells), initial=len(cells) - len(todo), desc="expert sweep", unit="cell", disable=not progress) as bar:
         if workers == 1:
             for cell in todo:
-                _write_atomically(path(cell), run_cell(cell, episodes, seed))
+                _write_json(path(cell), run_cell(cell, episodes, seed))
                 bar.update(1)
         else:
             with ProcessPoolExecutor(workers) as pool:
                 futures = {pool.submit(run_cell, cell, episodes, seed): cell for cell in todo}
                 for future in as_completed(futures):
-                    _write_atomically(path(futures[future]), future.result())
+                    _write_json(path(futures[future]), future.result())
                     bar.set_postfix_str(futures[future].key)
                     bar.update(1)
     return [json.loads(path(cell).read_text()) for cell in cells]
@@ -224,7 +218,7 @@ def write_outputs(out: Path, results: Iterable[dict[str, Any]]) -> dict[str, Pat
     """``sweep.json``, ``sweep.md`` and ``front.png`` in ``out``."""
     results = list(results)
     paths = {"json": out / "sweep.json", "markdown": out / "sweep.md", "plot": out / "front.png"}
-    _write_atomically(paths["json"], {"cells": results, "front": on_front(results)})
+    _write_json(paths["json"], {"cells": results, "front": on_front(results)})
     paths["markdown"].write_text(format_markdown(results))
     plot_front(results, paths["plot"])
     return paths
