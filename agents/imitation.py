@@ -42,6 +42,14 @@ each visited state also stores :math:`(c_i, r_i)`, and the fit adds
 learner's action :math:`\hat a`: zero for any action the damper would let
 through, so the expert's own labels never pay it.
 
+That form saturates: where the learner pushes hardest into a small gap,
+:math:`s_i \to 0` and the loss gives almost no gradient. ``safety_loss: hinge``
+charges the excess closing itself, :math:`((r_i^\top \Delta q_{max} \hat a - \eta
+\max(c_i - d_s, 0))_+ / \Delta q_{max})^2` [m/rad squared], which grows with the
+push; ``safety_distance`` :math:`d_s` [m] (0 by default) lets it ask for the
+safety filter's stricter bound, which the expert's labels may then pay where
+they close a gap within :math:`d_s` of that bound.
+
 **Model selection** uses the validation scenes after every round
 (``best_model.zip``); the data come from training scenes, drawn from
 :data:`~agents.seeds.TRAINING_SEEDS` by a generator seeded with the run seed.
@@ -77,6 +85,8 @@ from controllers.damper import compute_gap_rows
 from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy
 
 IMITATION_RUNS = ("bc", "dagger")
+#: The damper loss's forms (module docstring).
+DAMPER_LOSS_FORMS = ("scale", "hinge")
 #: Gap stored for a link without obstacles [m]: far beyond any scene, so that the damper loss ignores it.
 NO_OBSTACLE_GAP = 1e3
 #: Share of the first round's expert episodes held out of the fit.
@@ -99,6 +109,8 @@ class ImitationConfig:
         expert_gains: The labelling expert's gains (``"margin"`` or ``"paper"``).
         env_kwargs: ``gym.make`` keyword arguments (e.g. ``{"obstacle_slots": 16}``).
         safety_weight: :math:`w \ge 0` of the damper loss (module docstring); 0 fits the actions alone.
+        safety_loss: The damper loss's form, ``"scale"`` (:math:`(1 - s_i)^2`) or ``"hinge"`` (module docstring).
+        safety_distance: :math:`d_s \ge 0` [m] of the damper loss's bound.
     """
 
     n_timesteps: int
@@ -112,6 +124,8 @@ class ImitationConfig:
     expert_gains: str = DEFAULT_GAINS
     env_kwargs: Any = None
     safety_weight: float = 0.0
+    safety_loss: str = "scale"
+    safety_distance: float = 0.0
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
@@ -124,11 +138,12 @@ class ImitationConfig:
         for key in ("n_timesteps", "demo_timesteps", "round_timesteps"):
             if key in entry:
                 entry[key] = int(float(entry[key]))
-        if "safety_weight" in entry:
-            try:
-                entry["safety_weight"] = float(entry["safety_weight"])  # YAML reads 1e-2 as a string
-            except (TypeError, ValueError):
-                raise ValueError(f"safety_weight must be a number >= 0, got {entry['safety_weight']!r}") from None
+        for key in ("safety_weight", "safety_distance"):
+            if key in entry:
+                try:
+                    entry[key] = float(entry[key])  # YAML reads 1e-2 as a string
+                except (TypeError, ValueError):
+                    raise ValueError(f"{key} must be a number >= 0, got {entry[key]!r}") from None
         if algo == "bc":
             entry.setdefault("demo_timesteps", entry.get("n_timesteps"))
             entry.setdefault("round_timesteps", 0)
@@ -143,6 +158,10 @@ class ImitationConfig:
         check_positive_int("expert_lookahead", config.expert_lookahead, minimum=0)
         if not config.safety_weight >= 0.0:
             raise ValueError(f"safety_weight must be >= 0, got {config.safety_weight}")
+        if not config.safety_distance >= 0.0:
+            raise ValueError(f"safety_distance must be >= 0, got {config.safety_distance}")
+        if config.safety_loss not in DAMPER_LOSS_FORMS:
+            raise ValueError(f"safety_loss must be one of {', '.join(DAMPER_LOSS_FORMS)}, got {config.safety_loss!r}")
         if algo == "dagger":
             check_positive_int("round_timesteps", config.round_timesteps)
         if config.demo_timesteps > config.n_timesteps:
@@ -324,6 +343,8 @@ class DamperLoss:
         weight: :math:`w`.
         fraction: The damper's :math:`\eta`.
         max_joint_step: The env's action unit [rad].
+        form: ``"scale"`` or ``"hinge"``.
+        security: :math:`d_s` [m].
     """
 
     gaps: NDArray[np.float32]
@@ -331,14 +352,19 @@ class DamperLoss:
     weight: float
     fraction: float
     max_joint_step: float
+    form: str = "scale"
+    security: float = 0.0
 
     def penalty(self, mean: Any, gaps: Any, rows: Any) -> Any:
-        """Mean over the batch and the links of :math:`(1 - s_i)^2` for the ``(B, n)`` actions ``mean`` (torch)."""
+        """Mean over the batch and the links of the loss's ``form`` for the ``(B, n)`` actions ``mean`` (torch)."""
         import torch
 
         action = torch.clamp(mean, -1.0, 1.0)  # SB3 clips the acted action to the box
         closing = torch.einsum("bij,bj->bi", rows, action) * self.max_joint_step
-        allowed = self.fraction * torch.clamp(gaps, min=0.0)
+        allowed = self.fraction * torch.clamp(gaps - self.security, min=0.0)
+        if self.form == "hinge":
+            push = torch.relu(closing - allowed) / self.max_joint_step
+            return (push * push).mean()
         # 1 - s = 1 - allowed / closing where the step closes faster than allowed, else 0.
         excess = torch.relu(closing - allowed) / torch.clamp(closing, min=1e-12)
         return (excess * excess).mean()
@@ -512,7 +538,15 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             if config.safety_weight > 0.0:
                 extras = dataset.extra_arrays(~heldout)
                 base: Any = env.unwrapped
-                damper = DamperLoss(extras["gaps"], extras["rows"], config.safety_weight, DAMPER_FRACTION, base.max_joint_step)
+                damper = DamperLoss(
+                    extras["gaps"],
+                    extras["rows"],
+                    config.safety_weight,
+                    DAMPER_FRACTION,
+                    base.max_joint_step,
+                    config.safety_loss,
+                    config.safety_distance,
+                )
             loss = fit(
                 model, optimizer, train_obs, train_actions, config.epochs, config.batch_size, spec.seed + state["rounds"], damper
             )

@@ -12,10 +12,23 @@ where :math:`a_N` is the reactive Newton expert's action at the measured state
 (:func:`~gym_newtonpf.expert.reactive_labels`, the margin gains by default),
 :math:`\kappa` is ``scale`` and :math:`D` is the expert's velocity damper
 (:class:`~gym_newtonpf.safety_filter.SafetyFilter`'s, at the configuration the
-expert saw), which scales the sum
-down until no tick closes more than half of any gap, as the expert's own action
-always is. With :math:`r = 0` the env behaves exactly as the reactive expert,
-so training starts from the expert's success rather than from a random arm.
+expert saw), which scales the sum down until no tick closes more than half of
+any gap, as the expert's own action always is.
+
+**The correction keeps a security distance.** :math:`D` alone lets a correction
+that keeps pushing halve a gap every tick until contact, which the environment
+counts as a collision (a third of residual SAC's early episodes ended so). So
+before :math:`D`, the correction is shortened to :math:`t\,\kappa\,r`, with the
+largest :math:`t \in [0, 1]` (by bisection) for which the damper with the
+security distance :math:`d_s` (``security_distance``, the safety filter's 5 mm)
+scales the sum by no less than it scales :math:`a_N` alone (and by 1 where
+:math:`a_N` passes it whole): relative to its bound :math:`\eta \max(c - d_s, 0)`, the
+sum may close no gap faster than :math:`a_N` closes its most pressed one. Where
+:math:`a_N` itself presses a gap inside :math:`d_s` (its scale is 0) the
+correction is dropped. ``info["residual_fraction"]`` reports :math:`t`.
+
+With :math:`r = 0` the env behaves exactly as the reactive expert, so training
+starts from the expert's success rather than from a random arm.
 
 The observation gains the key ``"base_action"``, :math:`a_N` (``(n,)``, in
 [-1, 1]): the correction sees what it corrects. ``info["policy_time_us"]`` is
@@ -33,15 +46,17 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from controllers._validation import check_in_range
+from controllers._validation import check_in_range, check_non_negative
 from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, reactive_labels
 from gym_newtonpf.reach_env import ReachEnv
-from gym_newtonpf.safety_filter import damper_scale
+from gym_newtonpf.safety_filter import SECURITY_DISTANCE, damper_scale
 
 #: A damper scale above ``1 - DAMPER_ROUNDING`` counts as 1: the float32 rounding of an action (about 6e-8), not a cut.
 DAMPER_ROUNDING = 1e-6
 #: Default :math:`\kappa`: the correction can at most half-reverse a saturated expert action.
 DEFAULT_RESIDUAL_SCALE = 0.5
+#: Bisection steps for the correction's fraction :math:`t`: it is found to within 2**-12 of its largest allowed value.
+FRACTION_BISECTIONS = 12
 
 
 class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.float32], Any, NDArray[np.float32]]):
@@ -51,17 +66,27 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         env: One of our envs, wrapped or not.
         scale: :math:`\\kappa \\in (0, 2]`, the correction's weight.
         gains: The expert's gains (``"margin"`` or ``"paper"``).
+        security_distance: :math:`d_s \\ge 0` [m], the gap a correction may not push towards faster than the
+            expert does (module docstring).
 
     Raises:
-        ValueError: If ``env`` is not a :class:`~gym_newtonpf.ReachEnv` or ``scale`` is out of range.
+        ValueError: If ``env`` is not a :class:`~gym_newtonpf.ReachEnv`, ``scale`` is out of range or
+            ``security_distance`` is negative.
     """
 
-    def __init__(self, env: gym.Env[Any, Any], scale: float = DEFAULT_RESIDUAL_SCALE, gains: str = DEFAULT_GAINS) -> None:
+    def __init__(
+        self,
+        env: gym.Env[Any, Any],
+        scale: float = DEFAULT_RESIDUAL_SCALE,
+        gains: str = DEFAULT_GAINS,
+        security_distance: float = SECURITY_DISTANCE,
+    ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, ReachEnv):
             raise ValueError(f"ResidualAction needs a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
         self.scale = check_in_range("scale", scale, 0.0, 2.0, low_open=True)
         self.gains = gains
+        self.security_distance = check_non_negative("security_distance", security_distance)
         n = env.action_space.shape[0]  # type: ignore[index]
         base_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         self.observation_space = spaces.Dict({**env.observation_space.spaces, "base_action": base_space})  # type: ignore[attr-defined,assignment]
@@ -87,7 +112,8 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         start = time.perf_counter()
         base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
         correction = base.check_action(action)
-        combined = np.clip(self._base + self.scale * correction, -1.0, 1.0)
+        fraction = self._correction_fraction(base, correction)
+        combined = np.clip(self._base + fraction * self.scale * correction, -1.0, 1.0)
         # The damper at the configuration the expert saw (the observation's), so that with r = 0 it finds the
         # expert's already damped action allowed; a cut by less than DAMPER_ROUNDING is rounding, not a cut.
         scale = damper_scale(base, self._q, combined, DAMPER_FRACTION)
@@ -100,4 +126,29 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         # observation) and the damper on the sum.
         info["policy_time_us"] = 1e6 * (spent + observe_time)
         info["safety_filter_scale"] = scale
+        info["residual_fraction"] = fraction
         return observation, float(reward), terminated, truncated, info
+
+    def _correction_fraction(self, base: ReachEnv, correction: NDArray[np.float64]) -> float:
+        """The largest :math:`t \\in [0, 1]` the security distance allows the correction (module docstring)."""
+        if not correction.any():
+            return 1.0
+
+        def secured(t: float) -> float:
+            command = np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
+            return damper_scale(base, self._q, command, DAMPER_FRACTION, self.security_distance)
+
+        floor = min(secured(0.0), 1.0) - DAMPER_ROUNDING
+        if floor <= 0.0:
+            return 0.0
+        if secured(1.0) >= floor:
+            return 1.0
+        # Bisection keeps a fraction known to pass, so the result passes even where the scale is not monotone in t.
+        passing, failing = 0.0, 1.0
+        for _ in range(FRACTION_BISECTIONS):
+            middle = 0.5 * (passing + failing)
+            if secured(middle) >= floor:
+                passing = middle
+            else:
+                failing = middle
+        return passing

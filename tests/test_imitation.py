@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from agents.imitation import (
+    DAMPER_LOSS_FORMS,
     HELDOUT_SHARE,
     DamperLoss,
     Dataset,
@@ -79,6 +80,10 @@ def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
     assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_weight": "1e-2"}, "bc").safety_weight == 0.01
     with pytest.raises(ValueError, match=r"safety_weight must be >= 0, got -1\.0"):
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_weight": -1}, "bc")
+    with pytest.raises(ValueError, match=r"safety_distance must be >= 0, got -0\.1"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_distance": -0.1}, "bc")
+    with pytest.raises(ValueError, match=r"safety_loss must be one of scale, hinge, got 'cube'"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_loss": "cube"}, "bc")
     with pytest.raises(ValueError, match="algo must be one of"):
         ImitationSpec("gail", ENV_ID, 0, tmp_path)
 
@@ -92,15 +97,22 @@ def test_the_damper_loss_spares_the_experts_actions_and_charges_gap_closing_ones
     collect(env, expert, None, itertools.count(VALIDATION_SEED), 400, dataset, 0, gap_rows=True)
     _, actions = dataset.arrays()
     extras = dataset.extra_arrays()
-    loss = DamperLoss(extras["gaps"], extras["rows"], 1.0, DAMPER_FRACTION, env.unwrapped.max_joint_step)
     gaps, rows = torch.as_tensor(extras["gaps"]), torch.as_tensor(extras["rows"])
-    # The expert's own (damped) actions pass: up to float32 rounding of the stored labels.
-    assert float(loss.penalty(torch.as_tensor(actions), gaps, rows)) < 1e-6
-    # Full speed straight into every link's nearest gap: the damper would cut it, so the loss charges it.
     toward = torch.sign(rows.sum(dim=1))
-    assert float(loss.penalty(toward, gaps, rows)) > 1e-3
-    # Any action that closes no gap costs nothing.
-    assert float(loss.penalty(-toward * 0.0, gaps, rows)) == 0.0
+    for form in DAMPER_LOSS_FORMS:
+        loss = DamperLoss(extras["gaps"], extras["rows"], 1.0, DAMPER_FRACTION, env.unwrapped.max_joint_step, form)
+        # The expert's own (damped) actions pass: up to float32 rounding of the stored labels.
+        assert float(loss.penalty(torch.as_tensor(actions), gaps, rows)) < 1e-6, form
+        # Full speed straight into every link's nearest gap: the damper would cut it, so the loss charges it.
+        assert float(loss.penalty(toward, gaps, rows)) > 1e-3, form
+        # Any action that closes no gap costs nothing.
+        assert float(loss.penalty(-toward * 0.0, gaps, rows)) == 0.0, form
+    # The hinge grows with the push where the scale's form saturates: twice the push, more than twice the charge.
+    hinge = DamperLoss(extras["gaps"], extras["rows"], 1.0, DAMPER_FRACTION, env.unwrapped.max_joint_step, "hinge")
+    assert float(hinge.penalty(toward, gaps, rows)) > 2.0 * float(hinge.penalty(0.5 * toward, gaps, rows))
+    # A security distance charges what the plain bound lets through.
+    strict = DamperLoss(extras["gaps"], extras["rows"], 1.0, DAMPER_FRACTION, env.unwrapped.max_joint_step, "hinge", 0.05)
+    assert float(strict.penalty(0.5 * toward, gaps, rows)) > float(hinge.penalty(0.5 * toward, gaps, rows))
     env.close()
 
 

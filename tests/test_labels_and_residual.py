@@ -115,21 +115,47 @@ def test_a_residual_correction_changes_the_action_and_passes_the_damper() -> Non
     wrapped, *_ = residual.step(np.full(15, 0.5, dtype=np.float32))
     assert np.abs(wrapped["observation"][:15] - observation["observation"][:15]).max() > 1e-3
     rng = np.random.default_rng(1)
-    scales = []
+    scales, fractions = [], []
     for seed in range(3):
         residual.reset(seed=seed)
         while True:
             *_, terminated, truncated, info = residual.step(rng.uniform(-1, 1, 15).astype(np.float32))
             scales.append(info["safety_filter_scale"])
+            fractions.append(info["residual_fraction"])
             if terminated or truncated:
                 break
-    assert all(0.0 <= s <= 1.0 for s in scales) and min(scales) < 1.0  # random corrections get damped near obstacles
+    assert all(0.0 <= s <= 1.0 for s in scales)
+    assert min(fractions) < 1.0 and all(0.0 <= t <= 1.0 for t in fractions)  # random corrections get cut near obstacles
     with pytest.raises(ValueError, match="scale"):
         ResidualAction(gym.make("NewtonPF/PlanarReach-v1"), scale=0.0)
+    with pytest.raises(ValueError, match=r"security_distance must be >= 0, got -0\.001"):
+        ResidualAction(gym.make("NewtonPF/PlanarReach-v1"), security_distance=-0.001)
     with pytest.raises(ValueError, match="action"):
         residual.step(np.full(15, 2.0, dtype=np.float32))
     plain.close()
     residual.close()
+
+
+def test_a_correction_that_keeps_pushing_is_held_at_the_security_distance() -> None:
+    from controllers.damper import compute_gap_rows
+    from gym_newtonpf.safety_filter import SECURITY_DISTANCE
+
+    closest = {}
+    for security in (0.0, SECURITY_DISTANCE):
+        env = ResidualAction(gym.make("NewtonPF/PlanarReach-v1"), scale=1.0, security_distance=security)
+        base = env.unwrapped
+        env.reset(seed=900_003)
+        for _ in range(150):
+            # The correction drives full speed straight at the nearest obstacle, every tick.
+            gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+            _, _, terminated, truncated, info = env.step(np.sign(rows[int(np.argmin(gaps))]).astype(np.float32))
+            if terminated or truncated:
+                break
+        assert not info["collision"]
+        closest[security] = info["episode_min_clearance"]
+        env.close()
+    # The damper alone lets the gap halve each tick, towards contact; the security distance stops it short.
+    assert closest[0.0] < 0.02 * SECURITY_DISTANCE and closest[SECURITY_DISTANCE] >= 0.5 * SECURITY_DISTANCE, closest
 
 
 def test_the_obstacle_list_option_lists_every_obstacle_and_keeps_the_default_observation() -> None:
