@@ -300,7 +300,11 @@ Reporter = Callable[[str, str, int, int | None], None]
 
 
 def _training_progress(folder: Path) -> tuple[int, int | None]:
-    """Env steps (or scenes) a run in ``folder`` has checkpointed, and its budget (``None`` if unknown)."""
+    """Env steps (or scenes) a run in ``folder`` has checkpointed, and its budget (``None`` if unknown).
+
+    The RL and imitation runs count env steps in ``checkpoint/state.json``; the learned waypoints count the
+    training scenes of their saved outcome chunks (:func:`agents.waypoints.train_waypoints`).
+    """
     try:
         state = json.loads((folder / "checkpoint" / "state.json").read_text())
     except (OSError, json.JSONDecodeError):
@@ -309,6 +313,13 @@ def _training_progress(folder: Path) -> tuple[int, int | None]:
         config = json.loads((folder / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         config = {}
+    if config.get("algo") == "waypoint":
+        from agents.waypoints import CHUNK_SCENES
+
+        scenes = config.get("hyperparams", {}).get("n_scenes")
+        total = int(float(scenes)) if scenes is not None else None
+        done = CHUNK_SCENES * len(list((folder / "outcomes").glob("scenes_*[0-9].npz")))
+        return (done if total is None else min(done, total)), total
     done = int(state.get("timesteps", state.get("steps", 0)))
     total = config.get("steps")
     return done, int(total) if total is not None else None

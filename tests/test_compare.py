@@ -248,3 +248,22 @@ def test_the_run_folder_depends_on_training_inputs_only() -> None:
     # The validation interval is RL's alone.
     assert comparison.run_folder(out, bc, SETTINGS) == comparison.run_folder(out, bc, Settings(episodes=3, eval_freq=500))
     assert comparison.run_folder(out, cell, SETTINGS) != comparison.run_folder(out, cell, Settings(episodes=3, eval_freq=500))
+
+
+def test_a_cells_training_progress_counts_steps_or_waypoint_scenes(tmp_path: Path) -> None:
+    from agents.waypoints import CHUNK_SCENES
+
+    rl, waypoint = tmp_path / "rl", tmp_path / "waypoint"
+    (rl / "checkpoint").mkdir(parents=True)
+    (rl / "config.json").write_text(json.dumps({"algo": "ppo", "steps": 4000}))
+    assert comparison._training_progress(rl) == (0, 4000)  # nothing checkpointed yet
+    (rl / "checkpoint" / "state.json").write_text(json.dumps({"timesteps": 2048}))
+    assert comparison._training_progress(rl) == (2048, 4000)
+    (waypoint / "outcomes").mkdir(parents=True)
+    (waypoint / "config.json").write_text(json.dumps({"algo": "waypoint", "hyperparams": {"n_scenes": 120}}))
+    for name in ("scenes_000000.npz", "scenes_000050.npz", "scenes_000100.npz.partial.npz"):
+        (waypoint / "outcomes" / name).write_bytes(b"")
+    assert comparison._training_progress(waypoint) == (2 * CHUNK_SCENES, 120)  # a partial chunk is not done
+    (waypoint / "outcomes" / "scenes_000100.npz").write_bytes(b"")
+    assert comparison._training_progress(waypoint) == (120, 120)  # the last chunk holds the 20 left
+    assert comparison._training_progress(tmp_path / "missing") == (0, None)
