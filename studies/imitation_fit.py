@@ -1,0 +1,139 @@
+"""How well can a network fit the reactive expert's actions, and does what it sees matter? (README, imitation).
+
+    .venv/bin/python studies/imitation_fit.py --pairs 150000 --epochs 40 --json results/imitation_fit.json
+
+Collects ``--pairs`` (observation, label) pairs on medium training scenes: the reactive
+Newton expert (margin gains) drives with Gaussian noise of sigma 0, 0.1 or 0.2 on its
+actions (one drawn per episode, so that the states leave its own path), and labels
+every state with its clean action. Then, for each observation variant (the default
+keys; plus ``gap_rows``; plus the obstacle list; plus both), it fits the learner's
+network (3 x 256, ReLU, Adam 1e-3, batch 256, inputs standardised) for ``--epochs``
+passes, and reports the root-mean-square action error (in the [-1, 1]
+action units, after clipping) on its training pairs and on the held-out tenth of the
+episodes. A study, not a test: the figures depend on the budget. It takes about 25 minutes on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.seeds import TRAINING_SEEDS
+from gym_newtonpf.expert import ControllerPolicy
+
+BASE_KEYS = ("observation", "achieved_goal", "desired_goal")
+VARIANTS = {
+    "default": BASE_KEYS,
+    "gap_rows": (*BASE_KEYS, "gap_rows"),
+    "obstacle list": (*BASE_KEYS, "obstacles"),
+    "both": (*BASE_KEYS, "gap_rows", "obstacles"),
+}
+NOISE_LEVELS = (0.0, 0.1, 0.2)
+OBSTACLE_SLOTS = 16
+
+
+def collect(pairs: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """``(observations by key, labels (N, 15), episode ids (N,))`` of noisy expert episodes."""
+    env = gym.make("NewtonPF/PlanarReach-v1", gap_rows=True, obstacle_slots=OBSTACLE_SLOTS)
+    expert = ControllerPolicy(env, "newton", lookahead=0)
+    rng = np.random.default_rng(seed)
+    scene_seeds = rng.integers(*TRAINING_SEEDS, size=pairs)  # far more than needed: every episode is >= 1 step
+    observations: dict[str, list[np.ndarray]] = {}
+    labels: list[np.ndarray] = []
+    episodes: list[int] = []
+    episode = 0
+    while len(labels) < pairs:
+        observation, _ = env.reset(seed=int(scene_seeds[episode]))
+        sigma = rng.choice(NOISE_LEVELS)
+        while True:
+            action, _ = expert.predict(observation)
+            for key, value in observation.items():
+                observations.setdefault(key, []).append(value)
+            labels.append(action)
+            episodes.append(episode)
+            noisy = np.clip(action + sigma * rng.standard_normal(action.shape), -1.0, 1.0).astype(np.float32)
+            observation, _, terminated, truncated, _ = env.step(noisy)
+            if terminated or truncated:
+                break
+        episode += 1
+    env.close()
+    return {key: np.asarray(value) for key, value in observations.items()}, np.asarray(labels), np.asarray(episodes)
+
+
+def fit(inputs: np.ndarray, labels: np.ndarray, held: np.ndarray, epochs: int, seed: int) -> dict[str, Any]:
+    """Fit the 3 x 256 network for ``epochs`` passes; its RMS errors on the training and the held-out pairs."""
+    import torch
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    mean, scale = inputs[~held].mean(0), inputs[~held].std(0) + 1e-6
+    x = torch.as_tensor(((inputs - mean) / scale).astype(np.float32))
+    y = torch.as_tensor(labels.astype(np.float32))
+    train, test = np.flatnonzero(~held), np.flatnonzero(held)
+    layers: list[torch.nn.Module] = []
+    width = inputs.shape[1]
+    for hidden in (256, 256, 256):
+        layers += [torch.nn.Linear(width, hidden), torch.nn.ReLU()]
+        width = hidden
+    network = torch.nn.Sequential(*layers, torch.nn.Linear(width, labels.shape[1]))
+    optimizer = torch.optim.Adam(network.parameters(), lr=1e-3)
+    rng = np.random.default_rng(seed)
+
+    def rms(index: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(torch.sqrt(((torch.clamp(network(x[index]), -1.0, 1.0) - y[index]) ** 2).mean()))
+
+    best = np.inf
+    for _ in range(epochs):
+        order = torch.as_tensor(rng.permutation(train))
+        for first in range(0, len(order), 256):
+            batch = order[first : first + 256]
+            loss = torch.nn.functional.mse_loss(network(x[batch]), y[batch])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        best = min(best, rms(test))
+    return {
+        "epochs": epochs,
+        "inputs": int(inputs.shape[1]),
+        "train_rms": rms(train),
+        "heldout_rms": rms(test),
+        "best_heldout_rms": best,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", type=int, default=150_000, help="labelled states to collect (default 150,000)")
+    parser.add_argument("--epochs", type=int, default=40, help="passes over the training pairs per variant")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--json", type=Path, help="write the figures here")
+    args = parser.parse_args()
+    if args.pairs < 100 or args.epochs < 1:
+        parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
+    observations, labels, episodes = collect(args.pairs, args.seed)
+    rng = np.random.default_rng(0)
+    unique = np.unique(episodes)
+    held = np.isin(episodes, rng.choice(unique, max(1, len(unique) // 10), replace=False))
+    constant = float(np.sqrt(((labels[held] - labels[~held].mean(0)) ** 2).mean()))
+    result: dict[str, Any] = {"pairs": len(labels), "episodes": len(unique), "constant_rms": constant, "variants": {}}
+    print(f"{len(labels)} pairs from {len(unique)} episodes; the best constant action's held-out RMS: {constant:.3f}")
+    for name, keys in VARIANTS.items():
+        inputs = np.concatenate([observations[key].reshape(len(labels), -1) for key in keys], axis=1)
+        figures = fit(inputs, labels, held, args.epochs, args.seed)
+        result["variants"][name] = figures
+        train, heldout, best = figures["train_rms"], figures["heldout_rms"], figures["best_heldout_rms"]
+        print(f"{name:>14}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
