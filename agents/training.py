@@ -278,6 +278,36 @@ def _validation_callback(run: Run) -> Any:
     return ValidateAndCheckpoint()
 
 
+RESIDUAL_WRAPPER = "gym_newtonpf.residual.ResidualAction"
+
+
+def hyper_wraps_residual(env_wrapper: str | None) -> bool:
+    """Whether a config's ``env_wrapper`` makes the run a residual policy on the Newton expert."""
+    return env_wrapper == RESIDUAL_WRAPPER
+
+
+def zero_final_action_layer(model: Any) -> None:
+    """Zero the last layer of ``model``'s actor (PPO, SAC or TD3), so that its deterministic action starts at 0.
+
+    A residual policy then starts exactly at the expert it corrects, as Silver et al. (2018) start theirs:
+    SB3 initialises PPO's action layer near zero (orthogonal, gain 0.01) but SAC's and TD3's at full scale,
+    which put a random correction of a few tenths on every expert action before any learning.
+    """
+    import torch
+
+    policy = model.policy
+    if hasattr(policy, "action_net"):  # PPO: the mean action is action_net's output
+        layer = policy.action_net
+    else:  # SAC: actor.mu is the mean's layer; TD3: actor.mu is a Sequential ending in Linear, Tanh
+        layers = [module for module in model.actor.mu.modules() if isinstance(module, torch.nn.Linear)]
+        layer = layers[-1]
+    with torch.no_grad():
+        layer.weight.zero_()
+        layer.bias.zero_()
+    if getattr(model, "actor_target", None) is not None:  # TD3 acts through a target copy in its updates
+        model.actor_target.load_state_dict(model.actor.state_dict())
+
+
 class Run:
     """One training run in its folder: build or resume, train, validate, checkpoint, finish.
 
@@ -380,6 +410,8 @@ class Run:
         model = algorithm(
             policy, env, seed=self.spec.seed, device="cpu", tensorboard_log=str(self.out / "tensorboard"), verbose=0, **kwargs
         )
+        if self.spec.init is None and hyper_wraps_residual(self.hyper.env_wrapper):
+            zero_final_action_layer(model)
         if self.spec.init is not None:
             start = algorithm.load(self.spec.init, device="cpu")
             try:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -210,4 +212,34 @@ def test_the_gap_rows_option_gives_the_dampers_geometry_and_keeps_the_default_ob
     with pytest.raises(ValueError, match="gap_rows must be True or False, got 'yes'"):
         gym.make("NewtonPF/PlanarReach-v1", gap_rows="yes")
     plain.close()
+    env.close()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_a_residual_run_starts_with_a_zero_correction(tmp_path: Path, algo: str) -> None:
+    from stable_baselines3 import PPO, SAC, TD3
+
+    from agents.training import Run, RunSpec, zero_final_action_layer
+    from agents.zoo_config import config_path
+
+    env = ResidualAction(gym.make("NewtonPF/PlanarReachEasy-v1"))
+    observation, _ = env.reset(seed=0)
+    if algo == "td3":  # no shipped residual TD3 config: the helper on SB3's own TD3
+        model = TD3("MultiInputPolicy", env, seed=0, device="cpu")
+        before, _ = model.predict(observation, deterministic=True)
+        zero_final_action_layer(model)
+    else:
+        run = Run(RunSpec(algo, "NewtonPF/PlanarReachEasy-v1", 0, tmp_path / algo, config=config_path(f"residual_{algo}")))
+        vec_env = run._make_vec_env()
+        model = run._new_model(vec_env)
+        plain = {"ppo": PPO, "sac": SAC}[algo]("MultiInputPolicy", env, seed=0, device="cpu")
+        before, _ = plain.predict(observation, deterministic=True)
+    correction, _ = model.predict(observation, deterministic=True)
+    assert np.abs(before).max() > 1e-3 or algo == "ppo"  # SB3's own start corrects (PPO's only a little)
+    np.testing.assert_array_equal(correction, np.zeros(15, dtype=np.float32))
+    if algo == "td3":
+        import torch
+
+        for name, weights in model.actor_target.state_dict().items():
+            assert torch.equal(weights, model.actor.state_dict()[name]), name
     env.close()
