@@ -1,5 +1,6 @@
 # PPO learning a residual on the reactive Newton expert (gym_newtonpf/residual.py), in rl-baselines3-zoo's format.
-# SB3 initialises PPO's action mean near zero, so training starts at the expert with a little noise (sigma 0.14 x 0.5).
+# newtonpf train zeroes the actor's last layer (agents.training.zero_final_action_layer), so the mean correction starts
+# at 0 and training at the expert, with a little noise (sigma 0.14 x 0.5); the zoo's trainer keeps SB3's near-zero start.
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
   env_wrapper: gym_newtonpf.residual.ResidualAction

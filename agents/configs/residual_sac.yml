@@ -1,4 +1,6 @@
 # SAC learning a residual on the reactive Newton expert (gym_newtonpf/residual.py), in rl-baselines3-zoo's format.
+# newtonpf train zeroes the actor's last layer (agents.training.zero_final_action_layer), so the deterministic correction
+# starts at 0, exactly the expert; the zoo's trainer starts it at SB3's full-scale random initialisation.
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
   env_wrapper: gym_newtonpf.residual.ResidualAction
