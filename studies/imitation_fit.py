@@ -10,7 +10,8 @@ keys; plus ``gap_rows``; plus the obstacle list; plus both), it fits the learner
 network (3 x 256, ReLU, Adam 1e-3, batch 256, inputs standardised) for ``--epochs``
 passes, and reports the root-mean-square action error (in the [-1, 1]
 action units, after clipping) on its training pairs and on the held-out tenth of the
-episodes. A study, not a test: the figures depend on the budget. It takes about 25 minutes on one core.
+episodes. A study, not a test: the figures depend on the budget. It took 27 minutes
+on the 2-core CI machine beside three training runs.
 """
 
 from __future__ import annotations
