@@ -306,10 +306,6 @@ def _training_progress(folder: Path) -> tuple[int, int | None]:
     training scenes of their saved outcome chunks (:func:`agents.waypoints.train_waypoints`).
     """
     try:
-        state = json.loads((folder / "checkpoint" / "state.json").read_text())
-    except (OSError, json.JSONDecodeError):
-        state = {}
-    try:
         config = json.loads((folder / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         config = {}
@@ -320,6 +316,10 @@ def _training_progress(folder: Path) -> tuple[int, int | None]:
         total = int(float(scenes)) if scenes is not None else None
         done = CHUNK_SCENES * len(list((folder / "outcomes").glob("scenes_*[0-9].npz")))
         return (done if total is None else min(done, total)), total
+    try:
+        state = json.loads((folder / "checkpoint" / "state.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        state = {}
     done = int(state.get("timesteps", state.get("steps", 0)))
     total = config.get("steps")
     return done, int(total) if total is not None else None

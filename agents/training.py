@@ -278,12 +278,8 @@ def _validation_callback(run: Run) -> Any:
     return ValidateAndCheckpoint()
 
 
+#: The ``env_wrapper`` that makes a run a residual policy on the Newton expert.
 RESIDUAL_WRAPPER = "gym_newtonpf.residual.ResidualAction"
-
-
-def hyper_wraps_residual(env_wrapper: str | None) -> bool:
-    """Whether a config's ``env_wrapper`` makes the run a residual policy on the Newton expert."""
-    return env_wrapper == RESIDUAL_WRAPPER
 
 
 def zero_final_action_layer(model: Any) -> None:
@@ -410,7 +406,7 @@ class Run:
         model = algorithm(
             policy, env, seed=self.spec.seed, device="cpu", tensorboard_log=str(self.out / "tensorboard"), verbose=0, **kwargs
         )
-        if self.spec.init is None and hyper_wraps_residual(self.hyper.env_wrapper):
+        if self.spec.init is None and self.hyper.env_wrapper == RESIDUAL_WRAPPER:
             zero_final_action_layer(model)
         if self.spec.init is not None:
             start = algorithm.load(self.spec.init, device="cpu")

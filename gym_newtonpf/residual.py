@@ -138,7 +138,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
             command = np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
             return damper_scale(base, self._q, command, DAMPER_FRACTION, self.security_distance)
 
-        floor = min(secured(0.0), 1.0) - DAMPER_ROUNDING
+        floor = secured(0.0) - DAMPER_ROUNDING  # the damper's scale is at most 1
         if floor <= 0.0:
             return 0.0
         if secured(1.0) >= floor:
