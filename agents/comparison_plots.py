@@ -238,7 +238,7 @@ def write_side_by_side_gif(documents: Sequence[dict[str, Any]], rows: Sequence[d
     """The expert and the best learned agent on one scene of the hardest env, side by side; ``None`` if either is missing."""
     from agents.comparison import CONTROLLER_METHODS
     from agents.comparison_report import row_key
-    from agents.evaluation import _wrapped, make_env, make_policy
+    from agents.evaluation import make_env, make_policy, wrap_env
     from agents.loading import load_agent, read_agent_card
     from gym_newtonpf.recording import episode_frames, write_video
 
@@ -271,7 +271,7 @@ def write_side_by_side_gif(documents: Sequence[dict[str, Any]], rows: Sequence[d
             left.close()
         agent = agent_doc["summary"]["controller"].removeprefix("agent:")
         card = read_agent_card(agent)
-        right = _wrapped(
+        right = wrap_env(
             make_env(env_id, render_mode="rgb_array", **card.get("env_kwargs", {})),
             card.get("env_wrapper"),
             best["safety_filter"],

@@ -306,7 +306,7 @@ def evaluate(
             if key in kwargs and kwargs[key] != value:
                 raise ValueError(f"the agent was trained with {key}={value!r}; env kwargs give {kwargs[key]!r}")
             kwargs[key] = value
-    env = _wrapped(make_env(env_id, **kwargs), wrapper, safety_filter)
+    env = wrap_env(make_env(env_id, **kwargs), wrapper, safety_filter)
     if agent is not None:
         from agents.loading import load_agent
 
@@ -339,7 +339,7 @@ def evaluate(
     if interrupted:
         return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra, "interrupted": True}
     if gif_dir is not None and agent is None:
-        render_env = _wrapped(make_env(env_id, render_mode="rgb_array", **kwargs), None, safety_filter)
+        render_env = wrap_env(make_env(env_id, render_mode="rgb_array", **kwargs), None, safety_filter)
         try:
             name = env_id.replace("/", "_")
             record_episode(
@@ -356,13 +356,19 @@ def evaluate(
     return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra}
 
 
-def _wrapped(env: gym.Env[Any, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
-    """``env`` inside ``wrapper`` (a dotted class name) and then the safety filter, as training wraps it."""
+def wrap_env(env: gym.Env[Any, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
+    """``env`` inside the safety filter, if asked, and then ``wrapper`` (a dotted class name), as training wraps it.
+
+    The filter judges the joint action the env takes, so it goes inside a wrapper that maps the agent's action to
+    another (end-effector displacements, a residual on the expert's action); observation wrappers commute with it.
+    """
+    if safety_filter:
+        env = SafetyFilter(env)
     if wrapper is not None:
         from agents.zoo_config import load_class
 
         env = load_class(wrapper)(env)
-    return SafetyFilter(env) if safety_filter else env
+    return env
 
 
 def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:

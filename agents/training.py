@@ -50,12 +50,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.evaluation import make_env, run_episode, summarise
+from agents.evaluation import make_env, run_episode, summarise, wrap_env
 from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
-from agents.zoo_config import ZooHyperparams, config_path, load_class, read_entry, resolve
+from agents.zoo_config import ZooHyperparams, config_path, read_entry, resolve
 from controllers._validation import check_positive_int
-from gym_newtonpf.safety_filter import SECURITY_DISTANCE, SafetyFilter
+from gym_newtonpf.safety_filter import SECURITY_DISTANCE
 
 #: ``--algo`` names trained by an SB3 algorithm, with that algorithm and the shipped config file.
 SB3_RUNS = {
@@ -66,6 +66,7 @@ SB3_RUNS = {
     "td3_her": ("td3", "td3_her"),
     "residual_ppo": ("ppo", "residual_ppo"),
     "residual_sac": ("sac", "residual_sac"),
+    "ppo_ee": ("ppo", "ppo_ee"),
     "ppo_from_dagger": ("ppo", "ppo_from_dagger"),
 }
 #: Runs that start from another run's policy (``init``), e.g. PPO fine-tuning the DAgger learner.
@@ -231,11 +232,8 @@ def save_model(model: Any, path: Path) -> None:
 
 
 def make_training_env(env_id: str, env_kwargs: dict[str, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
-    """One env as the run trains and validates on it: our env, the config's wrapper, then the safety filter."""
-    env = make_env(env_id, **env_kwargs)
-    if wrapper is not None:
-        env = load_class(wrapper)(env)
-    return SafetyFilter(env) if safety_filter else env
+    """One env as the run trains and validates on it: our env, the safety filter if asked, then the config's wrapper."""
+    return wrap_env(make_env(env_id, **env_kwargs), wrapper, safety_filter)
 
 
 def validation_record(env: gym.Env[Any, Any], policy: Any, episodes: int) -> dict[str, Any]:

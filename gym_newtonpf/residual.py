@@ -23,7 +23,14 @@ largest :math:`t \in [0, 1]` (by bisection) for which the damper with the
 security distance :math:`d_s` (``security_distance``, the safety filter's 5 mm)
 scales the sum by no less than it scales :math:`a_N` alone (and by 1 where
 :math:`a_N` passes it whole): relative to its bound :math:`\eta \max(c - d_s, 0)`, the
-sum may close no gap faster than :math:`a_N` closes its most pressed one. Where
+sum may close no gap faster than :math:`a_N` closes its most pressed one. That
+test is first-order, and inside :math:`d_s` a correction that moves a link along
+its obstacle passes it while its curvature closes the gap (a residual SAC
+correction took a gap from 0.22 mm to 4 µm in one tick, and the arm touched the
+obstacle 90 ticks later). So :math:`t` must also pass at the step's end: each
+link's gap there must be at least :math:`\min(c_i^N, d_s)`, where
+:math:`c_i^N` is its gap at the end of :math:`a_N`'s step alone. Within
+:math:`d_s` the correction may leave no link closer than the expert would. Where
 :math:`a_N` itself presses a gap inside :math:`d_s` (its scale is 0) the
 correction is dropped. ``info["residual_fraction"]`` reports :math:`t`.
 
@@ -141,14 +148,31 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         floor = secured(0.0) - DAMPER_ROUNDING  # the damper's scale is at most 1
         if floor <= 0.0:
             return 0.0
-        if secured(1.0) >= floor:
+        # Each link's gap the sum must keep at its step's end (module docstring): the expert's own, up to d_s.
+        kept = np.minimum(self._end_gaps(base, self._base), self.security_distance)
+
+        def passes(t: float) -> bool:
+            if secured(t) < floor:
+                return False
+            command = np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
+            return bool(np.all(self._end_gaps(base, command) >= kept))
+
+        if passes(1.0):
             return 1.0
-        # Bisection keeps a fraction known to pass, so the result passes even where the scale is not monotone in t.
+        # Bisection keeps a fraction known to pass (t = 0 is the expert's own action, which does), so the result
+        # passes even where the tests are not monotone in t.
         passing, failing = 0.0, 1.0
         for _ in range(FRACTION_BISECTIONS):
             middle = 0.5 * (passing + failing)
-            if secured(middle) >= floor:
+            if passes(middle):
                 passing = middle
             else:
                 failing = middle
         return passing
+
+    def _end_gaps(self, base: ReachEnv, command: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(n,)`` each link's gap :math:`\\rho - \\rho_0` [m] at the end of the step ``command`` from the observed angles."""
+        assert base.field is not None  # _observe has checked
+        end = self._q + base.chain.stop_at_limits(self._q, command * base.max_joint_step)
+        distances = base.field.compute_obstacle_distances(end)
+        return distances.min(axis=1, initial=np.inf) - base.field.params.obstacles.rho0  # type: ignore[no-any-return]

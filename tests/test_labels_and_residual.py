@@ -160,6 +160,41 @@ def test_a_correction_that_keeps_pushing_is_held_at_the_security_distance() -> N
     assert closest[0.0] < 0.02 * SECURITY_DISTANCE and closest[SECURITY_DISTANCE] >= 0.5 * SECURITY_DISTANCE, closest
 
 
+def test_a_correction_along_an_obstacle_leaves_no_link_closer_than_the_expert_would() -> None:
+    from controllers.damper import compute_gap_rows
+    from gym_newtonpf.safety_filter import SECURITY_DISTANCE
+
+    env = ResidualAction(gym.make("NewtonPF/PlanarReach-v1"), scale=1.0)
+    base = env.unwrapped
+    env.reset(seed=900_003)
+    rho0 = base.field.params.obstacles.rho0
+
+    def link_gaps(q: np.ndarray) -> np.ndarray:
+        return base.field.compute_obstacle_distances(q).min(axis=1) - rho0
+
+    rng = np.random.default_rng(0)
+    shortfalls = []
+    for tick in range(200):
+        gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+        row = rows[int(np.argmin(gaps))]
+        if tick < 60:  # push to the security distance first
+            correction = np.sign(row)
+        else:  # then random corrections that neither close nor open the nearest gap to first order
+            correction = rng.uniform(-1, 1, 15)
+            correction -= (correction @ row) / (row @ row) * row
+            correction /= np.abs(correction).max()
+        q, expert = env._q.copy(), env._base.astype(np.float64)
+        expert_end = link_gaps(q + base.chain.stop_at_limits(q, expert * base.max_joint_step))
+        *_, terminated, truncated, info = env.step(correction.astype(np.float32))
+        if info["safety_filter_scale"] == 1.0:  # the step the guard judged is the one the arm made
+            shortfalls.append((np.minimum(expert_end, SECURITY_DISTANCE) - link_gaps(base.joint_angles)).max())
+        assert not (terminated or truncated)
+    # Within d_s no link ends a tick closer than the expert's own step would leave it (the first-order guard alone
+    # let the curvature of such corrections take 0.8 mm); 1 µm allows PyBullet's tracking of the targets.
+    assert len(shortfalls) > 100 and max(shortfalls) < 1e-6, max(shortfalls)
+    env.close()
+
+
 def test_the_obstacle_list_option_lists_every_obstacle_and_keeps_the_default_observation() -> None:
     from stable_baselines3.common.env_checker import check_env
 

@@ -1,0 +1,87 @@
+r"""End-effector actions: the agent moves the tip, damped least squares moves the joints.
+
+Joint-space RL on a 15-joint arm explores 15 dimensions to steer a point in a
+plane. panda-gym's default (``control_type="ee"``) gives the agent the
+end-effector displacement instead and resolves it to joints with the arm's
+kinematics; :class:`EndEffectorAction` does the same for our arms. The action
+:math:`a \in [-1, 1]^2` asks for the planar tip displacement
+:math:`\Delta x = \delta\, a` [m] (:math:`\delta` = ``max_step``), and the joints take the damped
+least-squares step (Wampler's, Nakamura and Hanafusa's)
+
+.. math::
+    \Delta q = J^\top (J J^\top + \lambda^2 I)^{-1}\, \Delta x, \qquad
+    a_{env} = \frac{s\, \Delta q}{\Delta q_{max}}, \quad
+    s = \min\Big(1, \frac{\Delta q_{max}}{\lVert \Delta q \rVert_\infty}\Big),
+
+with :math:`J` the ``(2, n)`` planar rows of the end-effector Jacobian at the
+measured angles, :math:`\lambda` = ``damping`` [m] (which keeps the step finite
+where the arm is stretched and :math:`J` loses rank), and the joint step scaled
+down as a whole (keeping its direction) to the env's per-tick bound.
+
+This is a change of action coordinates, not an expert: no potential field, no
+obstacle, no goal enters it, and the minimum-norm joint step does nothing to
+keep the links off the obstacles. So the agent alone must route the tip so that
+the arm behind it stays clear; with the safety filter outside this wrapper the
+filter holds the links off. An agent trained through it counts as trained
+without expert data.
+
+The observation is the env's, unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from controllers._validation import check_positive
+from controllers.kinematics import compute_ee_jacobian, forward_kinematics
+from gym_newtonpf.reach_env import ReachEnv
+
+#: Default :math:`\delta` [m]: 2 cm per tick (1.2 m/s at 60 Hz), the goal's tolerance, so a full step can overshoot
+#: it but a proportional one settles in it; an episode of 300 ticks can travel 6 m, twice the arm's reach.
+DEFAULT_MAX_STEP = 0.02
+#: Default :math:`\lambda` [m]: the step stays finite at the stretched start, where :math:`J` has rank 1.
+DEFAULT_DAMPING = 0.05
+
+
+class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.float32]]):
+    """The agent's action is a planar tip displacement, resolved to joint steps (module docstring).
+
+    Args:
+        env: A :class:`~gym_newtonpf.ReachEnv` with a planar arm, wrapped or not.
+        max_step: :math:`\\delta > 0` [m], the tip displacement of a unit action.
+        damping: :math:`\\lambda > 0` [m], the damped least-squares damping.
+
+    Raises:
+        ValueError: If ``env`` is not one of ours or its arm is not planar, or ``max_step`` or ``damping``
+            is not positive.
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], max_step: float = DEFAULT_MAX_STEP, damping: float = DEFAULT_DAMPING) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        if not isinstance(base, ReachEnv):
+            raise ValueError(f"EndEffectorAction needs a gym_newtonpf ReachEnv, got {type(base).__name__}")
+        if not base.chain.is_planar:
+            raise ValueError("EndEffectorAction needs a planar arm (every joint about z)")
+        self.max_step = check_positive("max_step", max_step)
+        self.damping = check_positive("damping", damping)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def action(self, action: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The env's joint action in [-1, 1]^n for the tip action ``action`` (``(2,)``, in [-1, 1])."""
+        command = np.asarray(action, dtype=np.float64)
+        if command.shape != (2,) or not np.all(np.isfinite(command)) or np.abs(command).max() > 1.0:
+            raise ValueError(f"action must be a finite (2,) array in [-1, 1], got {action!r}")
+        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        jacobian = compute_ee_jacobian(base.chain, forward_kinematics(base.chain, base.joint_angles))[:2]
+        displacement = self.max_step * command
+        step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + self.damping**2 * np.eye(2), displacement)
+        largest = np.abs(step).max()
+        if largest > base.max_joint_step:
+            step *= base.max_joint_step / largest
+        return np.clip(step / base.max_joint_step, -1.0, 1.0).astype(np.float32)

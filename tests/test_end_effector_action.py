@@ -1,0 +1,96 @@
+"""End-effector actions (gym_newtonpf/end_effector_action.py): the damped least-squares step, bad input, the filter."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gym_newtonpf  # noqa: F401  (registers the ids)
+from agents.evaluation import wrap_env
+from controllers.kinematics import forward_kinematics
+from gym_newtonpf.end_effector_action import EndEffectorAction
+
+WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorAction"
+
+
+def finite_difference_jacobian(chain, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """``(2, n)`` planar tip Jacobian by central differences of the forward kinematics: a second method."""
+    columns = []
+    for j in range(q.size):
+        offset = np.zeros_like(q)
+        offset[j] = eps
+        ahead = forward_kinematics(chain, q + offset).ee_position[:2]
+        behind = forward_kinematics(chain, q - offset).ee_position[:2]
+        columns.append((ahead - behind) / (2 * eps))
+    return np.stack(columns, axis=1)
+
+
+def test_the_joint_step_is_the_damped_least_squares_step_and_moves_the_tip_as_asked() -> None:
+    env = EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), max_step=0.01, damping=0.05)
+    base = env.unwrapped
+    observation, _ = env.reset(seed=3)
+    for _ in range(20):  # away from the stretched start, where the Jacobian has rank 1
+        observation, *_ = env.step(np.array([0.5, -0.5], dtype=np.float32))
+    action = np.array([0.3, -0.6], dtype=np.float32)
+    q = base.joint_angles.copy()
+    jacobian = finite_difference_jacobian(base.chain, q)
+    wanted = 0.01 * action.astype(np.float64)
+    expected = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 0.05**2 * np.eye(2), wanted)
+    assert np.abs(expected).max() < base.max_joint_step  # small enough that the bound does not scale it
+    np.testing.assert_allclose(env.action(action) * base.max_joint_step, expected, rtol=1e-5, atol=1e-9)
+    before = observation["achieved_goal"][:2].astype(np.float64)
+    observation, *_ = env.step(action)
+    moved = observation["achieved_goal"][:2] - before
+    # Damping shortens the displacement a little, and does not turn it much.
+    assert 0.8 < np.linalg.norm(moved) / np.linalg.norm(wanted) <= 1.01
+    assert moved @ wanted / (np.linalg.norm(moved) * np.linalg.norm(wanted)) > 0.99
+    env.close()
+
+
+def test_a_large_tip_step_is_bounded_per_joint_keeping_its_direction() -> None:
+    env = EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), max_step=0.5, damping=0.01)
+    base = env.unwrapped
+    env.reset(seed=3)
+    for _ in range(10):
+        env.step(np.array([1.0, 0.0], dtype=np.float32))
+    action = np.array([-1.0, 1.0], dtype=np.float32)
+    jacobian = finite_difference_jacobian(base.chain, base.joint_angles)
+    unbounded = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 0.01**2 * np.eye(2), 0.5 * action)
+    joints = env.action(action)
+    assert np.abs(joints).max() == pytest.approx(1.0)
+    np.testing.assert_allclose(joints, unbounded / np.abs(unbounded).max(), rtol=1e-5, atol=1e-6)
+    env.close()
+
+
+def test_bad_actions_and_parameters_raise_errors_that_name_them() -> None:
+    env = EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"))
+    env.reset(seed=0)
+    assert env.action_space.shape == (2,)
+    for bad in (np.zeros(3), np.array([1.5, 0.0]), np.array([np.nan, 0.0])):
+        with pytest.raises(ValueError, match=r"action must be a finite \(2,\) array in \[-1, 1\]"):
+            env.step(bad.astype(np.float32))
+    with pytest.raises(ValueError, match=r"max_step must be > 0, got 0\.0"):
+        EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), max_step=0.0)
+    with pytest.raises(ValueError, match=r"damping must be > 0, got -1\.0"):
+        EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), damping=-1)
+    with pytest.raises(ValueError, match="needs a gym_newtonpf ReachEnv"):
+        EndEffectorAction(gym.make("Pendulum-v1"))
+    env.close()
+
+
+def test_the_safety_filter_judges_the_joint_action_inside_the_wrapper() -> None:
+    env = wrap_env(gym.make("NewtonPF/PlanarReachEasy-v1"), WRAPPER, safety_filter=True)
+    assert isinstance(env, EndEffectorAction) and env.action_space.shape == (2,)
+    scales = []
+    for seed in range(3):
+        observation, _ = env.reset(seed=seed)
+        while True:  # straight at the goal, whatever is in the way
+            heading = (observation["desired_goal"] - observation["achieved_goal"])[:2] / 0.02
+            observation, _, terminated, truncated, info = env.step(np.clip(heading, -1, 1).astype(np.float32))
+            scales.append(info["safety_filter_scale"])
+            assert not info["collision"]
+            if terminated or truncated:
+                break
+    assert min(scales) < 1.0  # the filter acted on the resolved joint steps
+    env.close()
