@@ -131,6 +131,11 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _listed(values: list[str]) -> list[str]:
+    """``values`` with comma-separated entries split, so that ``--controllers newton,gradient`` means two."""
+    return [item for value in values for item in value.split(",") if item]
+
+
 def _budgets(values: Sequence[str] | None) -> int | dict[str, int] | None:
     """``--steps N`` (every trained cell) or ``--steps ALGO=N ...`` (per algorithm) as ``Settings.steps``."""
     if not values:
@@ -172,7 +177,8 @@ def _compare(args: argparse.Namespace) -> int:
         eval_freq=args.eval_freq,
     )
     seeds = args.seeds if args.seeds is not None else [0]
-    cells = build_cells(args.envs, args.agents, args.controllers, seeds, args.safety_filter, args.pretrained)
+    agents = None if args.agents is None else _listed(args.agents)
+    cells = build_cells(_listed(args.envs), agents, _listed(args.controllers), seeds, args.safety_filter, args.pretrained)
     documents = run_comparison(args.out, cells, settings, args.backend, args.workers, args.ray_address, progress=not args.quiet)
     paths = write_outputs(args.out, documents, settings, args.sweep, gif=not args.no_gif)
     print(format_table(build_rows(documents)))
@@ -321,13 +327,13 @@ def build_parser() -> argparse.ArgumentParser:
     comparison.add_argument(
         "--agents",
         nargs="+",
-        help="algorithms of newtonpf train (default: every shipped agent of each env with --pretrained, else none)",
+        help="algorithms of newtonpf train, by spaces or commas (default: with --pretrained, every shipped agent; else none)",
     )
     comparison.add_argument(
         "--controllers",
         nargs="*",
         default=list(CONTROLLER_METHODS),
-        help=f"controllers, from {', '.join(CONTROLLER_METHODS)} (default: all)",
+        help=f"controllers, from {', '.join(CONTROLLER_METHODS)}, by spaces or commas (default: all)",
     )
     comparison.add_argument(
         "--seeds",

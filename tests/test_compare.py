@@ -188,14 +188,15 @@ def test_the_cli_writes_the_table_and_refuses_a_budget_with_pretrained(
     with pytest.raises(SystemExit):
         main(["compare", "--pretrained", "--seeds", "1", "--out", str(tmp_path)])
     assert "--seeds" in capsys.readouterr().err
-    code = main(
-        ["compare", "--envs", EASY, "--controllers", "newton_reactive", "--episodes", "2", "--out", str(tmp_path), "--quiet"]
-    )
+    # The controllers as the issue writes them, comma-separated (spaces work too).
+    arguments = ["compare", "--envs", EASY, "--controllers", "newton_reactive,gradient", "--episodes", "2"]
+    code = main([*arguments, "--out", str(tmp_path), "--quiet"])
     assert code == 0
     assert "newton_reactive" in capsys.readouterr().out
     document = json.loads((tmp_path / "comparison.json").read_text())
-    assert document["rows"][0]["method"] == "newton_reactive"
-    assert "| newton_reactive | off | 1 x 2 |" in (tmp_path / "comparison.md").read_text()
+    assert [row["method"] for row in document["rows"]] == ["newton_reactive", "gradient"]
+    table = (tmp_path / "comparison.md").read_text()
+    assert "| newton_reactive | off | 1 x 2 |" in table and "| gradient | off | 1 x 2 |" in table
     assert (tmp_path / "success_vs_clearance.png").is_file()
 
 
