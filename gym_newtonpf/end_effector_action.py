@@ -22,7 +22,7 @@ This is a change of action coordinates, not an expert: no potential field, no
 obstacle, no goal enters it, and the minimum-norm joint step does nothing to
 keep the links off the obstacles. So the agent alone must route the tip so that
 the arm behind it stays clear; with the safety filter between this wrapper and
-the env (``--safety-filter``, :func:`agents.evaluation.wrap_env`) the filter
+the env (``newtonpf train --safety-filter`` puts it there) the filter
 judges the resolved joint steps and holds the links off. An agent trained through it counts as trained
 without expert data.
 
