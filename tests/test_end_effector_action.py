@@ -8,22 +8,16 @@ import pytest
 
 import gym_newtonpf  # noqa: F401  (registers the ids)
 from agents.evaluation import wrap_env
+from conftest import central_difference
 from controllers.kinematics import forward_kinematics
 from gym_newtonpf.end_effector_action import EndEffectorAction
 
 WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorAction"
 
 
-def finite_difference_jacobian(chain, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+def tip_jacobian(chain, q: np.ndarray) -> np.ndarray:
     """``(2, n)`` planar tip Jacobian by central differences of the forward kinematics: a second method."""
-    columns = []
-    for j in range(q.size):
-        offset = np.zeros_like(q)
-        offset[j] = eps
-        ahead = forward_kinematics(chain, q + offset).ee_position[:2]
-        behind = forward_kinematics(chain, q - offset).ee_position[:2]
-        columns.append((ahead - behind) / (2 * eps))
-    return np.stack(columns, axis=1)
+    return central_difference(lambda qq: forward_kinematics(chain, qq).ee_position[:2], q)
 
 
 def test_the_joint_step_is_the_damped_least_squares_step_and_moves_the_tip_as_asked() -> None:
@@ -34,7 +28,7 @@ def test_the_joint_step_is_the_damped_least_squares_step_and_moves_the_tip_as_as
         observation, *_ = env.step(np.array([0.5, -0.5], dtype=np.float32))
     action = np.array([0.3, -0.6], dtype=np.float32)
     q = base.joint_angles.copy()
-    jacobian = finite_difference_jacobian(base.chain, q)
+    jacobian = tip_jacobian(base.chain, q)
     wanted = 0.01 * action.astype(np.float64)
     expected = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 0.05**2 * np.eye(2), wanted)
     assert np.abs(expected).max() < base.max_joint_step  # small enough that the bound does not scale it
@@ -55,7 +49,7 @@ def test_a_large_tip_step_is_bounded_per_joint_keeping_its_direction() -> None:
     for _ in range(10):
         env.step(np.array([1.0, 0.0], dtype=np.float32))
     action = np.array([-1.0, 1.0], dtype=np.float32)
-    jacobian = finite_difference_jacobian(base.chain, base.joint_angles)
+    jacobian = tip_jacobian(base.chain, base.joint_angles)
     unbounded = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 0.01**2 * np.eye(2), 0.5 * action)
     joints = env.action(action)
     assert np.abs(joints).max() == pytest.approx(1.0)
