@@ -141,9 +141,11 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         if not correction.any():
             return 1.0
 
+        def command(t: float) -> NDArray[np.float64]:
+            return np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
+
         def secured(t: float) -> float:
-            command = np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
-            return damper_scale(base, self._q, command, DAMPER_FRACTION, self.security_distance)
+            return damper_scale(base, self._q, command(t), DAMPER_FRACTION, self.security_distance)
 
         floor = secured(0.0) - DAMPER_ROUNDING  # the damper's scale is at most 1
         if floor <= 0.0:
@@ -152,10 +154,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         kept = np.minimum(self._end_gaps(base, self._base), self.security_distance)
 
         def passes(t: float) -> bool:
-            if secured(t) < floor:
-                return False
-            command = np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
-            return bool(np.all(self._end_gaps(base, command) >= kept))
+            return secured(t) >= floor and bool(np.all(self._end_gaps(base, command(t)) >= kept))
 
         if passes(1.0):
             return 1.0
