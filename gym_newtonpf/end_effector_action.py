@@ -26,6 +26,26 @@ the env (``newtonpf train --safety-filter`` puts it there) the filter
 judges the resolved joint steps and holds the links off. An agent trained through it counts as trained
 without expert data.
 
+**Shape modes.** The minimum-norm step leaves the arm's shape to the path of
+the tip, and that shape is what hits the obstacles (a tip that heads straight
+for the goal collides in most ``easy`` scenes). With ``shape_modes=k > 0`` the
+action gains :math:`k` entries :math:`b \in [-1, 1]^k` that bend the arm in
+the null space of the tip, after Chirikjian and Burdick's modal approach to
+hyper-redundant arms: the low-frequency joint patterns
+:math:`\Phi_{im} = \cos(\pi m (i + \tfrac12) / n)`, :math:`m = 0 \dots k-1`
+(:math:`m = 0` curls every joint alike, :math:`m = 1` bends the two halves
+opposite ways, and so on), are projected so that they leave the tip where it is
+to first order:
+
+.. math::
+    \Delta q = J^+_\lambda\, \delta a + (I - J^+_\lambda J)\, \Delta q_{max} \Phi b,
+    \qquad J^+_\lambda = J^\top (J J^\top + \lambda^2 I)^{-1},
+
+then bounded per joint as above. Still kinematics only: nothing in it knows
+where an obstacle is. :class:`EndEffectorShapeAction` is the same wrapper with
+:data:`DEFAULT_SHAPE_MODES` modes, for configs that name a wrapper class
+(``env_wrapper`` takes a dotted name and no arguments here).
+
 The observation is the env's, unchanged.
 """
 
@@ -47,6 +67,8 @@ from gym_newtonpf.reach_env import ReachEnv
 DEFAULT_MAX_STEP = 0.02
 #: Default :math:`\lambda` [m]: the step stays finite at the stretched start, where :math:`J` has rank 1.
 DEFAULT_DAMPING = 0.05
+#: Shape modes of :class:`EndEffectorShapeAction`: a curl, an S, and two finer bends.
+DEFAULT_SHAPE_MODES = 4
 
 
 class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.float32]]):
@@ -56,13 +78,21 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
         env: A :class:`~gym_newtonpf.ReachEnv` with a planar arm, wrapped or not.
         max_step: :math:`\\delta > 0` [m], the tip displacement of a unit action.
         damping: :math:`\\lambda > 0` [m], the damped least-squares damping.
+        shape_modes: :math:`k`, the null-space bending modes the action also holds, from 0 (the tip only)
+            to the arm's joint count.
 
     Raises:
-        ValueError: If ``env`` is not one of ours or its arm is not planar, or ``max_step`` or ``damping``
-            is not positive.
+        ValueError: If ``env`` is not one of ours or its arm is not planar, ``max_step`` or ``damping``
+            is not positive, or ``shape_modes`` is not an integer in ``[0, n]``.
     """
 
-    def __init__(self, env: gym.Env[Any, Any], max_step: float = DEFAULT_MAX_STEP, damping: float = DEFAULT_DAMPING) -> None:
+    def __init__(
+        self,
+        env: gym.Env[Any, Any],
+        max_step: float = DEFAULT_MAX_STEP,
+        damping: float = DEFAULT_DAMPING,
+        shape_modes: int = 0,
+    ) -> None:
         super().__init__(env)
         base = env.unwrapped
         if not isinstance(base, ReachEnv):
@@ -71,18 +101,36 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
             raise ValueError("EndEffectorAction needs a planar arm (every joint about z)")
         self.max_step = check_positive("max_step", max_step)
         self.damping = check_positive("damping", damping)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        n = base.chain.n_joints
+        if isinstance(shape_modes, bool) or not isinstance(shape_modes, int) or not 0 <= shape_modes <= n:
+            raise ValueError(f"shape_modes must be an integer in [0, {n}] (the arm's joints), got {shape_modes!r}")
+        self.shape_modes = shape_modes
+        #: ``(n, k)`` mode shapes :math:`\Phi`, one column per mode, each with largest entry 1.
+        self.modes = np.cos(np.pi * np.outer(np.arange(n) + 0.5, np.arange(shape_modes)) / n)
+        self.action_space = spaces.Box(-1.0, 1.0, (2 + shape_modes,), np.float32)
 
     def action(self, action: NDArray[np.float32]) -> NDArray[np.float32]:
         """The env's joint action in [-1, 1]^n for the tip action ``action`` (``(2,)``, in [-1, 1])."""
         command = np.asarray(action, dtype=np.float64)
-        if command.shape != (2,) or not np.all(np.isfinite(command)) or np.abs(command).max() > 1.0:
-            raise ValueError(f"action must be a finite (2,) array in [-1, 1], got {action!r}")
+        size = 2 + self.shape_modes
+        if command.shape != (size,) or not np.all(np.isfinite(command)) or np.abs(command).max() > 1.0:
+            raise ValueError(f"action must be a finite ({size},) array in [-1, 1], got {action!r}")
         base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
         jacobian = compute_ee_jacobian(base.chain, forward_kinematics(base.chain, base.joint_angles))[:2]
-        displacement = self.max_step * command
-        step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + self.damping**2 * np.eye(2), displacement)
+        # J^+ = J^T (J J^T + lambda^2 I)^-1, as (n, 2).
+        pseudo_inverse = np.linalg.solve(jacobian @ jacobian.T + self.damping**2 * np.eye(2), jacobian).T
+        step = pseudo_inverse @ (self.max_step * command[:2])
+        if self.shape_modes:
+            bend = base.max_joint_step * (self.modes @ command[2:])
+            step += bend - pseudo_inverse @ (jacobian @ bend)
         largest = np.abs(step).max()
         if largest > base.max_joint_step:
             step *= base.max_joint_step / largest
         return np.clip(step / base.max_joint_step, -1.0, 1.0).astype(np.float32)
+
+
+class EndEffectorShapeAction(EndEffectorAction):
+    """:class:`EndEffectorAction` with :data:`DEFAULT_SHAPE_MODES` null-space bending modes: a ``(6,)`` action."""
+
+    def __init__(self, env: gym.Env[Any, Any]) -> None:
+        super().__init__(env, shape_modes=DEFAULT_SHAPE_MODES)

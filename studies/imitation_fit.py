@@ -12,6 +12,14 @@ passes, and reports the root-mean-square action error (in the [-1, 1]
 action units, after clipping) on its training pairs and on the held-out tenth of the
 episodes. A study, not a test: the figures depend on the budget. It took 27 minutes
 on the 2-core CI machine beside three training runs.
+
+With ``--curve`` it fits instead the ``gap_rows`` variant on 1/16, 1/8, 1/4, 1/2
+and all of the training episodes, each for as many gradient steps as ``--epochs``
+passes over all of them take, and reports the best held-out RMS of each: how the
+error falls as the data grow. ``--data PATH`` keeps the collected pairs in an
+``.npz`` (written if absent, read if present), so a second study skips the collection::
+
+    .venv/bin/python studies/imitation_fit.py --curve --epochs 10 --data results/pairs.npz --json results/curve.json
 """
 
 from __future__ import annotations
@@ -67,8 +75,17 @@ def collect(pairs: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray, n
     return {key: np.asarray(value) for key, value in observations.items()}, np.asarray(labels), np.asarray(episodes)
 
 
-def fit(inputs: np.ndarray, labels: np.ndarray, held: np.ndarray, epochs: int, seed: int) -> dict[str, Any]:
-    """Fit the 3 x 256 network for ``epochs`` passes; its RMS errors on the training and the held-out pairs."""
+CURVE_FRACTIONS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+
+
+def fit(
+    inputs: np.ndarray, labels: np.ndarray, held: np.ndarray, epochs: int, seed: int, used: np.ndarray | None = None
+) -> dict[str, Any]:
+    """Fit the 3 x 256 network; its RMS errors on the training and the held-out pairs.
+
+    It trains on the ``used`` pairs (default: every pair not ``held``) for as many gradient steps as
+    ``epochs`` passes over all the unheld pairs take, so that a smaller training set gets more passes, not fewer steps.
+    """
     import torch
 
     torch.set_num_threads(1)
@@ -76,7 +93,9 @@ def fit(inputs: np.ndarray, labels: np.ndarray, held: np.ndarray, epochs: int, s
     mean, scale = inputs[~held].mean(0), inputs[~held].std(0) + 1e-6
     x = torch.as_tensor(((inputs - mean) / scale).astype(np.float32))
     y = torch.as_tensor(labels.astype(np.float32))
-    train, test = np.flatnonzero(~held), np.flatnonzero(held)
+    train = np.flatnonzero(~held if used is None else used & ~held)
+    test = np.flatnonzero(held)
+    steps = epochs * -(-int((~held).sum()) // 256)
     layers: list[torch.nn.Module] = []
     width = inputs.shape[1]
     for hidden in (256, 256, 256):
@@ -90,8 +109,8 @@ def fit(inputs: np.ndarray, labels: np.ndarray, held: np.ndarray, epochs: int, s
         with torch.no_grad():
             return float(torch.sqrt(((torch.clamp(network(x[index]), -1.0, 1.0) - y[index]) ** 2).mean()))
 
-    best = np.inf
-    for _ in range(epochs):
+    best, taken = np.inf, 0
+    while taken < steps:
         order = torch.as_tensor(rng.permutation(train))
         for first in range(0, len(order), 256):
             batch = order[first : first + 256]
@@ -99,9 +118,14 @@ def fit(inputs: np.ndarray, labels: np.ndarray, held: np.ndarray, epochs: int, s
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+            taken += 1
+            if taken == steps:
+                break
         best = min(best, rms(test))
     return {
         "epochs": epochs,
+        "gradient_steps": steps,
+        "training_pairs": len(train),
         "inputs": int(inputs.shape[1]),
         "train_rms": rms(train),
         "heldout_rms": rms(test),
@@ -115,17 +139,40 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=40, help="passes over the training pairs per variant")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write the figures here")
+    parser.add_argument("--curve", action="store_true", help="the learning curve of the gap_rows variant instead")
+    parser.add_argument("--data", type=Path, help="an .npz of the pairs: read if it exists, else collected and written")
     args = parser.parse_args()
     if args.pairs < 100 or args.epochs < 1:
         parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
-    observations, labels, episodes = collect(args.pairs, args.seed)
+    if args.data is not None and args.data.exists():
+        with np.load(args.data) as stored:
+            observations = {key[len("obs_") :]: stored[key] for key in stored.files if key.startswith("obs_")}
+            labels, episodes = stored["actions"], stored["episode_ids"]
+        print(f"read {len(labels)} pairs from {args.data}")
+    else:
+        observations, labels, episodes = collect(args.pairs, args.seed)
+        if args.data is not None:
+            args.data.parent.mkdir(parents=True, exist_ok=True)
+            arrays = {"actions": labels, "episode_ids": episodes, **{f"obs_{k}": v for k, v in observations.items()}}
+            np.savez(args.data, **arrays)  # type: ignore[arg-type]  # numpy types allow_pickle among the kwargs
     rng = np.random.default_rng(0)
     unique = np.unique(episodes)
     held = np.isin(episodes, rng.choice(unique, max(1, len(unique) // 10), replace=False))
     constant = float(np.sqrt(((labels[held] - labels[~held].mean(0)) ** 2).mean()))
     result: dict[str, Any] = {"pairs": len(labels), "episodes": len(unique), "constant_rms": constant, "variants": {}}
     print(f"{len(labels)} pairs from {len(unique)} episodes; the best constant action's held-out RMS: {constant:.3f}")
-    for name, keys in VARIANTS.items():
+    if args.curve:
+        inputs = np.concatenate([observations[key].reshape(len(labels), -1) for key in VARIANTS["gap_rows"]], axis=1)
+        training = np.setdiff1d(unique, np.unique(episodes[held]))
+        result["curve"] = []
+        for fraction in CURVE_FRACTIONS:
+            chosen = rng.choice(training, max(1, round(fraction * len(training))), replace=False)
+            figures = fit(inputs, labels, held, args.epochs, args.seed, used=np.isin(episodes, chosen))
+            figures["training_episodes"] = len(chosen)
+            result["curve"].append(figures)
+            pairs, best = figures["training_pairs"], figures["best_heldout_rms"]
+            print(f"{len(chosen):>6} training episodes ({pairs} pairs): best held out {best:.3f}")
+    for name, keys in () if args.curve else VARIANTS.items():
         inputs = np.concatenate([observations[key].reshape(len(labels), -1) for key in keys], axis=1)
         figures = fit(inputs, labels, held, args.epochs, args.seed)
         result["variants"][name] = figures

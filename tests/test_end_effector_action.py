@@ -10,7 +10,12 @@ import gym_newtonpf  # noqa: F401  (registers the ids)
 from agents.evaluation import wrap_env
 from conftest import central_difference
 from controllers.kinematics import forward_kinematics
-from gym_newtonpf.end_effector_action import EndEffectorAction
+from gym_newtonpf.end_effector_action import (
+    DEFAULT_DAMPING,
+    DEFAULT_SHAPE_MODES,
+    EndEffectorAction,
+    EndEffectorShapeAction,
+)
 
 WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorAction"
 
@@ -87,4 +92,42 @@ def test_the_safety_filter_judges_the_joint_action_inside_the_wrapper() -> None:
             if terminated or truncated:
                 break
     assert min(scales) < 1.0  # the filter acted on the resolved joint steps
+    env.close()
+
+
+def test_shape_modes_bend_the_arm_in_the_tips_null_space() -> None:
+    env = EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), shape_modes=3)
+    base = env.unwrapped
+    assert env.action_space.shape == (5,)
+    env.reset(seed=3)
+    for _ in range(20):  # away from the stretched start, where the Jacobian has rank 1
+        env.step(np.array([0.5, -0.5, 0.0, 0.0, 0.0], dtype=np.float32))
+    n = base.chain.n_joints
+    # A cosine basis: mode 0 curls every joint alike, and the modes are orthogonal.
+    np.testing.assert_allclose(env.modes[:, 0], np.ones(n))
+    gram = env.modes.T @ env.modes
+    np.testing.assert_allclose(gram - np.diag(np.diag(gram)), 0.0, atol=1e-12)
+    action = np.array([0.2, -0.1, 0.05, -0.05, 0.03], dtype=np.float32)
+    jacobian = tip_jacobian(base.chain, base.joint_angles)
+    pseudo_inverse = jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + DEFAULT_DAMPING**2 * np.eye(2))
+    bend = base.max_joint_step * (env.modes @ action[2:].astype(np.float64))
+    expected = pseudo_inverse @ (0.02 * action[:2].astype(np.float64)) + bend - pseudo_inverse @ (jacobian @ bend)
+    assert np.abs(expected).max() < base.max_joint_step  # small enough that the bound does not scale it
+    np.testing.assert_allclose(env.action(action) * base.max_joint_step, expected, rtol=1e-5, atol=1e-9)
+    # The bend alone moves the joints but leaves the tip still to first order: a hundredth of what it would move it.
+    only_bend = env.action(np.array([0.0, 0.0, 0.05, -0.05, 0.03], dtype=np.float32)) * base.max_joint_step
+    assert np.linalg.norm(only_bend) > 0.5 * np.linalg.norm(bend)
+    assert np.linalg.norm(jacobian @ only_bend) < 0.01 * np.linalg.norm(jacobian @ bend)
+    env.close()
+
+
+def test_shape_modes_out_of_range_raise_errors_that_name_them() -> None:
+    for bad in (-1, 16, 2.5, True):
+        with pytest.raises(ValueError, match=r"shape_modes must be an integer in \[0, 15\]"):
+            EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), shape_modes=bad)
+    env = EndEffectorShapeAction(gym.make("NewtonPF/PlanarReachEasy-v1"))
+    env.reset(seed=0)
+    assert env.action_space.shape == (2 + DEFAULT_SHAPE_MODES,)
+    with pytest.raises(ValueError, match=r"action must be a finite \(6,\) array in \[-1, 1\]"):
+        env.step(np.zeros(2, dtype=np.float32))
     env.close()

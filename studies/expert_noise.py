@@ -1,0 +1,132 @@
+"""How large an action error does the expert itself survive? (README, imitation).
+
+    .venv/bin/python studies/expert_noise.py --episodes 100 --json results/expert_noise.json \
+        --plot docs/images/expert_noise.png --mark 0.266 --mark 0.30
+
+The reactive Newton expert (margin gains, the labeller of the DAgger learner)
+drives ``--episodes`` validation scenes of ``--env`` (seeds from 900,000) with
+independent Gaussian noise of standard deviation sigma added to every joint's
+action each tick (in the [-1, 1] action units, then clipped), for each sigma of
+``--sigmas``. An imitation learner whose action error has an RMS of sigma on the
+expert's states makes errors at least this large; they are no kinder for being
+correlated from tick to tick. So the collision rate at sigma is roughly the
+best a learner of that accuracy can hope for. ``--mark`` draws vertical lines at
+given errors (e.g. the held-out RMS of ``studies/imitation_fit.py``) on the plot.
+
+A study, not a test: it reads no test scene, and its figures depend on the
+episode count. 100 episodes per sigma on medium take about 15 s per sigma on the
+2-core CI machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.seeds import VALIDATION_SEED
+from agents.statistics import wilson_interval
+from gym_newtonpf.expert import ControllerPolicy
+
+DEFAULT_SIGMAS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4)
+
+
+def noisy_episodes(env_id: str, sigma: float, episodes: int, first_seed: int) -> dict[str, Any]:
+    """The expert's figures over ``episodes`` scenes with action noise ``sigma`` (noise seeded by scene and sigma)."""
+    env = gym.make(env_id)
+    expert = ControllerPolicy(env, "newton", lookahead=0)
+    successes = collisions = 0
+    clearances = []
+    for index in range(episodes):
+        seed = first_seed + index
+        # The same noise for the same scene and sigma, whatever else ran before it.
+        rng = np.random.default_rng([seed, round(1e6 * sigma)])
+        observation, info = env.reset(seed=seed)
+        while True:
+            action, _ = expert.predict(observation)
+            noisy = np.clip(action + sigma * rng.standard_normal(action.shape), -1.0, 1.0).astype(np.float32)
+            observation, _, terminated, truncated, info = env.step(noisy)
+            if terminated or truncated:
+                break
+        successes += bool(info["is_success"])
+        collisions += bool(info["collision"])
+        clearances.append(float(info["episode_min_clearance"]))
+    env.close()
+    return {
+        "sigma": sigma,
+        "episodes": episodes,
+        "success_rate": successes / episodes,
+        "success_ci95": wilson_interval(successes, episodes),
+        "collision_rate": collisions / episodes,
+        "collision_ci95": wilson_interval(collisions, episodes),
+        "min_clearance_p10": float(np.percentile(clearances, 10)),
+        "min_clearance_median": float(np.median(clearances)),
+    }
+
+
+def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path) -> None:
+    """Success and collision rates against sigma, with their 95 % intervals and the ``marks``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sigmas = np.array([row["sigma"] for row in rows])
+    figure, axes = plt.subplots(figsize=(6.0, 3.6))
+    for key, label, colour in (("success", "success", "tab:green"), ("collision", "collision", "tab:red")):
+        rate = 100 * np.array([row[f"{key}_rate"] for row in rows])
+        low, high = (100 * np.array([row[f"{key}_ci95"][side] for row in rows]) for side in (0, 1))
+        axes.plot(sigmas, rate, "o-", color=colour, label=label)
+        axes.fill_between(sigmas, low, high, color=colour, alpha=0.2)
+    for mark in marks:
+        axes.axvline(mark, color="grey", linestyle="--", linewidth=1)
+    if marks:
+        axes.text(marks[0], 50, " learner's\n held-out error", color="grey", fontsize=8, va="center")
+    axes.axhline(2, color="tab:red", linestyle=":", linewidth=1)
+    axes.set_xlabel("sigma of the Gaussian noise on every joint's action (action units)")
+    axes.set_ylabel("% of episodes")
+    axes.set_title(f"Reactive expert under action noise, {env_id}, {rows[0]['episodes']} validation scenes", fontsize=9)
+    axes.set_ylim(0, 100)
+    axes.legend(loc="center right")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="NewtonPF/PlanarReach-v1", help="a registered id (default: medium)")
+    parser.add_argument("--episodes", type=int, default=100, help="validation scenes per sigma (default 100)")
+    parser.add_argument("--sigmas", type=float, nargs="+", default=list(DEFAULT_SIGMAS), help="noise levels")
+    parser.add_argument("--json", type=Path, help="write the figures here")
+    parser.add_argument("--plot", type=Path, help="write a PNG of the figures here")
+    parser.add_argument("--mark", type=float, action="append", default=[], help="an error to mark on the plot")
+    args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if any(not 0.0 <= sigma <= 2.0 for sigma in args.sigmas):
+        parser.error(f"every sigma must lie in [0, 2] (the action range is [-1, 1]), got {args.sigmas}")
+    rows = []
+    for sigma in sorted(args.sigmas):
+        row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED)
+        rows.append(row)
+        print(
+            f"sigma {sigma:.2f}: success {100 * row['success_rate']:5.1f} %, collisions {100 * row['collision_rate']:5.1f} %, "
+            f"p10 closest approach {1000 * row['min_clearance_p10']:6.1f} mm",
+            flush=True,
+        )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"env": args.env, "expert": "newton, reactive, margin gains", "rows": rows}, indent=2))
+    if args.plot is not None:
+        plot(rows, args.mark, args.env, args.plot)
+
+
+if __name__ == "__main__":
+    main()
