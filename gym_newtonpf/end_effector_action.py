@@ -110,7 +110,7 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
         self.action_space = spaces.Box(-1.0, 1.0, (2 + shape_modes,), np.float32)
 
     def action(self, action: NDArray[np.float32]) -> NDArray[np.float32]:
-        """The env's joint action in [-1, 1]^n for the tip action ``action`` (``(2,)``, in [-1, 1])."""
+        """The env's joint action in [-1, 1]^n for ``action``: ``(2 + k,)`` in [-1, 1], the tip's, then the modes'."""
         command = np.asarray(action, dtype=np.float64)
         size = 2 + self.shape_modes
         if command.shape != (size,) or not np.all(np.isfinite(command)) or np.abs(command).max() > 1.0:

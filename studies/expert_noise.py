@@ -1,20 +1,22 @@
 """How large an action error does the expert itself survive? (README, imitation).
 
-    .venv/bin/python studies/expert_noise.py --episodes 100 --json results/expert_noise.json \
-        --plot docs/images/expert_noise.png --mark 0.266 --mark 0.30
+    .venv/bin/python studies/expert_noise.py --episodes 200 --json results/expert_noise.json \
+        --plot docs/images/expert_noise.png --mark 0.30
 
 The reactive Newton expert (margin gains, the labeller of the DAgger learner)
 drives ``--episodes`` validation scenes of ``--env`` (seeds from 900,000) with
 independent Gaussian noise of standard deviation sigma added to every joint's
 action each tick (in the [-1, 1] action units, then clipped), for each sigma of
-``--sigmas``. An imitation learner whose action error has an RMS of sigma on the
-expert's states makes errors at least this large; they are no kinder for being
-correlated from tick to tick. So the collision rate at sigma is roughly the
-best a learner of that accuracy can hope for. ``--mark`` draws vertical lines at
-given errors (e.g. the held-out RMS of ``studies/imitation_fit.py``) on the plot.
+``--sigmas``. It measures how large an action error the expert's margin
+absorbs, as a yardstick for an imitation learner whose error has an RMS of
+sigma on the expert's states. A yardstick, not a bound: a learner's error is not
+independent noise (one trained with the damper loss errs away from closing
+gaps, and collides less than noise of its size; one that errs the same way
+tick after tick can collide more). ``--mark`` draws vertical lines at given
+errors (e.g. the held-out RMS of ``studies/imitation_fit.py``) on the plot.
 
 A study, not a test: it reads no test scene, and its figures depend on the
-episode count. 100 episodes per sigma on medium take about 15 s per sigma on the
+episode count. 200 episodes per sigma on medium took about 8 s per sigma on the
 2-core CI machine.
 """
 
@@ -33,7 +35,7 @@ from agents.seeds import VALIDATION_SEED
 from agents.statistics import wilson_interval
 from gym_newtonpf.expert import ControllerPolicy
 
-DEFAULT_SIGMAS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4)
+DEFAULT_SIGMAS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4)
 
 
 def noisy_episodes(env_id: str, sigma: float, episodes: int, first_seed: int) -> dict[str, Any]:
@@ -77,7 +79,7 @@ def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path
     import matplotlib.pyplot as plt
 
     sigmas = np.array([row["sigma"] for row in rows])
-    figure, axes = plt.subplots(figsize=(6.0, 3.6))
+    figure, axes = plt.subplots(figsize=(6.0, 3.8))
     for key, label, colour in (("success", "success", "tab:green"), ("collision", "collision", "tab:red")):
         rate = 100 * np.array([row[f"{key}_rate"] for row in rows])
         low, high = (100 * np.array([row[f"{key}_ci95"][side] for row in rows]) for side in (0, 1))
@@ -86,13 +88,14 @@ def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path
     for mark in marks:
         axes.axvline(mark, color="grey", linestyle="--", linewidth=1)
     if marks:
-        axes.text(marks[0], 50, " learner's\n held-out error", color="grey", fontsize=8, va="center")
+        axes.text(max(marks), 92, " learner's held-out error", color="grey", fontsize=8, va="center")
     axes.axhline(2, color="tab:red", linestyle=":", linewidth=1)
+    axes.text(sigmas[0], 4, "2 %", color="tab:red", fontsize=8)
     axes.set_xlabel("sigma of the Gaussian noise on every joint's action (action units)")
     axes.set_ylabel("% of episodes")
-    axes.set_title(f"Reactive expert under action noise, {env_id}, {rows[0]['episodes']} validation scenes", fontsize=9)
+    axes.set_title(f"Reactive expert under action noise\n{env_id}, {rows[0]['episodes']} validation scenes", fontsize=9)
     axes.set_ylim(0, 100)
-    axes.legend(loc="center right")
+    axes.legend(loc="lower left", bbox_to_anchor=(0.0, 0.12))
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=100)
