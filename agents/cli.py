@@ -358,7 +358,10 @@ def build_parser() -> argparse.ArgumentParser:
     comparison.add_argument("--out", type=Path, default=Path("results/compare"), help="output folder (default: results/compare)")
     comparison.add_argument("--pretrained", action="store_true", help="evaluate the shipped agents instead of training")
     comparison.add_argument(
-        "--safety-filter", choices=list(FILTER_MODES), default="off", help="learned cells behind the damper: off, on or both"
+        "--safety-filter",
+        choices=list(FILTER_MODES),
+        default="off",
+        help="learned cells behind the damper: off, on or both (a shipped agent trained behind it is always behind it)",
     )
     comparison.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or a Ray cluster")
     comparison.add_argument("--ray-address", help="an existing Ray cluster (ray start --head); default: a local Ray instance")

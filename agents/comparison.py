@@ -230,7 +230,8 @@ def build_cells(
             ``None`` means no learned cells.
         controllers: Keys of :data:`CONTROLLER_METHODS`.
         seeds: Training seeds of the trained cells (a shipped agent has its card's).
-        safety_filter: A key of :data:`FILTER_MODES`, for the learned cells.
+        safety_filter: A key of :data:`FILTER_MODES`, for the learned cells. A shipped agent that trained
+            behind the filter (its card says so) is scored behind it also when this is ``"off"``.
         pretrained: Evaluate the shipped agents instead of training.
 
     Raises:
@@ -271,7 +272,9 @@ def build_cells(
                 if card is None:
                     offered = ", ".join(f"{a} on {e}" for e, a in sorted(shipped)) or "none"
                     raise ValueError(f"no shipped {algo} agent for {env_id}; shipped: {offered}")
-                for flag in FILTER_MODES[safety_filter]:
+                # An agent shipped from behind the filter is scored behind it: off would measure a policy it never was.
+                flags = (True,) if card.get("safety_filter") and safety_filter == "off" else FILTER_MODES[safety_filter]
+                for flag in flags:
                     cells.append(Cell(env_id, algo, int(card["seed"]), flag, card["name"]))
         else:
             for algo in dict.fromkeys(agents or ()):

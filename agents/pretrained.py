@@ -200,7 +200,8 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         "",
         "## Test figures",
         "",
-        f"`newtonpf eval --env {card['env_id']} --agent pretrained:{card['name']} --episodes {test['episodes']}` "
+        f"`newtonpf eval --env {card['env_id']} --agent pretrained:{card['name']} --episodes {test['episodes']}"
+        f"{' --safety-filter' if card['safety_filter'] else ''}` "
         f"(test seeds from {test['seed']:,}; safety filter {'on' if card['safety_filter'] else 'off'}):",
         "",
         "| success | collisions | p10 episode-min clearance | mean steps | decision time per action (median / p95) |",

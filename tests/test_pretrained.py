@@ -11,7 +11,7 @@ import yaml
 import agents.loading
 from agents.evaluation import evaluate
 from agents.loading import load_agent, pretrained_names
-from agents.pretrained import CHECK_EPISODES, MAX_MODEL_BYTES, _portable_command, package_agent
+from agents.pretrained import CHECK_EPISODES, MAX_MODEL_BYTES, _portable_command, model_card_markdown, package_agent
 from agents.seeds import TEST_SEED
 from agents.training import RunSpec, train
 
@@ -31,7 +31,10 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
     card = json.loads((folder / "card.json").read_text())
     assert card["algo"] == "ppo" and card["seed"] == 0 and card["test"]["episodes"] == 3
     assert card["check"]["episodes"] == 3 and card["test"]["success_rate"] == summary["success_rate"]
-    assert "## Retrain" in (folder / "MODEL_CARD.md").read_text()
+    markdown = (folder / "MODEL_CARD.md").read_text()
+    assert "## Retrain" in markdown and "--episodes 3` (test seeds" in markdown
+    # An agent scored behind the filter: the card's command says so, so that it reproduces the figures.
+    assert "--episodes 3 --safety-filter` (test seeds" in model_card_markdown({**card, "safety_filter": True})
     name, _ = load_agent("pretrained:tiny")
     assert name == "ppo"
     with pytest.raises(ValueError, match="no pretrained agent 'huge'; shipped: tiny"):
