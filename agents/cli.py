@@ -361,7 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--safety-filter",
         choices=list(FILTER_MODES),
         default="off",
-        help="learned cells behind the damper: off, on or both (a shipped agent trained behind it is always behind it)",
+        help="learned cells behind the damper: off, on or both (under off, an agent shipped from behind it is scored behind it)",
     )
     comparison.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or a Ray cluster")
     comparison.add_argument("--ray-address", help="an existing Ray cluster (ray start --head); default: a local Ray instance")

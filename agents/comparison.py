@@ -272,7 +272,8 @@ def build_cells(
                 if card is None:
                     offered = ", ".join(f"{a} on {e}" for e, a in sorted(shipped)) or "none"
                     raise ValueError(f"no shipped {algo} agent for {env_id}; shipped: {offered}")
-                # An agent shipped from behind the filter is scored behind it: off would measure a policy it never was.
+                # Under "off", an agent shipped from behind the filter is scored behind it: without it, it is a policy
+                # it never was. "both" still scores it both ways, for those who ask.
                 flags = (True,) if card.get("safety_filter") and safety_filter == "off" else FILTER_MODES[safety_filter]
                 for flag in flags:
                     cells.append(Cell(env_id, algo, int(card["seed"]), flag, card["name"]))

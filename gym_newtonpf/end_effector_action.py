@@ -34,14 +34,16 @@ the null space of the tip, after Chirikjian and Burdick's modal approach to
 hyper-redundant arms: the low-frequency joint patterns
 :math:`\Phi_{im} = \cos(\pi m (i + \tfrac12) / n)`, :math:`m = 0 \dots k-1`
 (:math:`m = 0` curls every joint alike, :math:`m = 1` bends the two halves
-opposite ways, and so on), are projected so that they leave the tip where it is
-to first order:
+opposite ways, and so on), are projected so that they leave the tip nearly where
+it is to first order (exactly as :math:`\lambda \to 0`; with damping the tip drifts
+where a singular value of :math:`J` is near :math:`\lambda`):
 
 .. math::
     \Delta q = J^+_\lambda\, \delta a + (I - J^+_\lambda J)\, \Delta q_{max} \Phi b,
     \qquad J^+_\lambda = J^\top (J J^\top + \lambda^2 I)^{-1},
 
-then bounded per joint as above. Still kinematics only: nothing in it knows
+then bounded per joint as above, the bend and the tip step together (so a large
+bend shortens the tip step). Still kinematics only: nothing in it knows
 where an obstacle is. :class:`EndEffectorShapeAction` is the same wrapper with
 :data:`DEFAULT_SHAPE_MODES` modes, for configs that name a wrapper class
 (``env_wrapper`` takes a dotted name and no arguments here).
@@ -76,7 +78,7 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
 
     Args:
         env: A :class:`~gym_newtonpf.ReachEnv` with a planar arm, wrapped or not.
-        max_step: :math:`\\delta > 0` [m], the tip displacement of a unit action.
+        max_step: :math:`\\delta > 0` [m], the tip displacement of a unit action (before the per-joint bound).
         damping: :math:`\\lambda > 0` [m], the damped least-squares damping.
         shape_modes: :math:`k`, the null-space bending modes the action also holds, from 0 (the tip only)
             to the arm's joint count.
@@ -102,10 +104,10 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
         self.max_step = check_positive("max_step", max_step)
         self.damping = check_positive("damping", damping)
         n = base.chain.n_joints
-        if isinstance(shape_modes, bool) or not isinstance(shape_modes, int) or not 0 <= shape_modes <= n:
+        if isinstance(shape_modes, bool) or not isinstance(shape_modes, (int, np.integer)) or not 0 <= shape_modes <= n:
             raise ValueError(f"shape_modes must be an integer in [0, {n}] (the arm's joints), got {shape_modes!r}")
-        self.shape_modes = shape_modes
-        #: ``(n, k)`` mode shapes :math:`\Phi`, one column per mode, each with largest entry 1.
+        self.shape_modes = int(shape_modes)
+        #: ``(n, k)`` mode shapes :math:`\Phi`, one column per mode, entries in [-1, 1] (mode 0 all ones).
         self.modes = np.cos(np.pi * np.outer(np.arange(n) + 0.5, np.arange(shape_modes)) / n)
         self.action_space = spaces.Box(-1.0, 1.0, (2 + shape_modes,), np.float32)
 

@@ -85,17 +85,21 @@ def fit(
 
     It trains on the ``used`` pairs (default: every pair not ``held``) for as many gradient steps as
     ``epochs`` passes over all the unheld pairs take, so that a smaller training set gets more passes, not fewer steps.
+    It scores the held-out pairs after each such pass's worth of steps, ``epochs`` times whatever the set's size, so
+    that the best of them is picked from as many chances for a small set as for a large one. The inputs are
+    standardised by the training pairs' own statistics.
     """
     import torch
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)
-    mean, scale = inputs[~held].mean(0), inputs[~held].std(0) + 1e-6
-    x = torch.as_tensor(((inputs - mean) / scale).astype(np.float32))
-    y = torch.as_tensor(labels.astype(np.float32))
     train = np.flatnonzero(~held if used is None else used & ~held)
     test = np.flatnonzero(held)
-    steps = epochs * -(-int((~held).sum()) // 256)
+    mean, scale = inputs[train].mean(0), inputs[train].std(0) + 1e-6
+    x = torch.as_tensor(((inputs - mean) / scale).astype(np.float32))
+    y = torch.as_tensor(labels.astype(np.float32))
+    per_pass = -(-int((~held).sum()) // 256)  # the gradient steps of one pass over all the unheld pairs
+    steps = epochs * per_pass
     layers: list[torch.nn.Module] = []
     width = inputs.shape[1]
     for hidden in (256, 256, 256):
@@ -119,9 +123,10 @@ def fit(
             loss.backward()
             optimizer.step()
             taken += 1
+            if taken % per_pass == 0:
+                best = min(best, rms(test))
             if taken == steps:
                 break
-        best = min(best, rms(test))
     return {
         "epochs": epochs,
         "gradient_steps": steps,
@@ -140,7 +145,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write the figures here")
     parser.add_argument("--curve", action="store_true", help="the learning curve of the gap_rows variant instead")
-    parser.add_argument("--data", type=Path, help="an .npz of the pairs: read if it exists, else collected and written")
+    parser.add_argument(
+        "--data",
+        type=Path,
+        help="an .npz of the pairs: read if it exists (--pairs and --seed then do not apply), else collected and written",
+    )
     args = parser.parse_args()
     if args.pairs < 100 or args.epochs < 1:
         parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
@@ -148,7 +157,7 @@ def main() -> None:
         with np.load(args.data) as stored:
             observations = {key[len("obs_") :]: stored[key] for key in stored.files if key.startswith("obs_")}
             labels, episodes = stored["actions"], stored["episode_ids"]
-        print(f"read {len(labels)} pairs from {args.data}")
+        print(f"read {len(labels)} pairs from {args.data} (--pairs and --seed apply to a new collection only)")
     else:
         observations, labels, episodes = collect(args.pairs, args.seed)
         if args.data is not None:

@@ -3,6 +3,7 @@
 # resolved to joint steps by damped least squares. No expert data: the wrapper is the arm's kinematics only.
 # In rl-baselines3-zoo's format (keyed by env id).
 # Train: newtonpf train --algo ppo_ee_shape --env NewtonPF/PlanarReachEasy-v1 --seed 0 --out runs/ppo_ee_shape_easy
+# (pretrained:ppo-ee-shape-easy trained behind the filter: add --safety-filter --steps 2000000 --eval-freq 100000)
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
   env_wrapper: gym_newtonpf.end_effector_action.EndEffectorShapeAction
