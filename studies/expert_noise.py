@@ -31,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.evaluation import run_episode
 from agents.seeds import VALIDATION_SEED
 from agents.statistics import wilson_interval
 from gym_newtonpf.expert import ControllerPolicy
@@ -38,27 +39,37 @@ from gym_newtonpf.expert import ControllerPolicy
 DEFAULT_SIGMAS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4)
 
 
+class NoisyExpert:
+    """The expert's action plus Gaussian noise of ``sigma`` on every joint, clipped to [-1, 1].
+
+    ``seed_episode`` draws the noise afresh for each scene, so that the same scene and sigma get the same noise
+    whatever ran before.
+    """
+
+    def __init__(self, expert: ControllerPolicy, sigma: float) -> None:
+        self.expert, self.sigma = expert, sigma
+        self.rng = np.random.default_rng()
+
+    def seed_episode(self, seed: int) -> None:
+        self.rng = np.random.default_rng([seed, round(1e6 * self.sigma)])
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True) -> Any:
+        action, _ = self.expert.predict(observation)
+        noisy = np.clip(action + self.sigma * self.rng.standard_normal(action.shape), -1.0, 1.0)
+        return noisy.astype(np.float32), state
+
+
 def noisy_episodes(env_id: str, sigma: float, episodes: int, first_seed: int) -> dict[str, Any]:
     """The expert's figures over ``episodes`` scenes with action noise ``sigma`` (noise seeded by scene and sigma)."""
     env = gym.make(env_id)
-    expert = ControllerPolicy(env, "newton", lookahead=0)
-    successes = collisions = 0
-    clearances = []
-    for index in range(episodes):
-        seed = first_seed + index
-        # The same noise for the same scene and sigma, whatever else ran before it.
-        rng = np.random.default_rng([seed, round(1e6 * sigma)])
-        observation, info = env.reset(seed=seed)
-        while True:
-            action, _ = expert.predict(observation)
-            noisy = np.clip(action + sigma * rng.standard_normal(action.shape), -1.0, 1.0).astype(np.float32)
-            observation, _, terminated, truncated, info = env.step(noisy)
-            if terminated or truncated:
-                break
-        successes += bool(info["is_success"])
-        collisions += bool(info["collision"])
-        clearances.append(float(info["episode_min_clearance"]))
+    policy = NoisyExpert(ControllerPolicy(env, "newton", lookahead=0), sigma)
+    records = []
+    for seed in range(first_seed, first_seed + episodes):
+        policy.seed_episode(seed)
+        records.append(run_episode(env, policy, seed))
     env.close()
+    successes, collisions = sum(r.success for r in records), sum(r.collision for r in records)
+    clearances = [r.min_clearance for r in records]
     return {
         "sigma": sigma,
         "episodes": episodes,
