@@ -170,8 +170,12 @@ def main() -> None:
     constant = float(np.sqrt(((labels[held] - labels[~held].mean(0)) ** 2).mean()))
     result: dict[str, Any] = {"pairs": len(labels), "episodes": len(unique), "constant_rms": constant, "variants": {}}
     print(f"{len(labels)} pairs from {len(unique)} episodes; the best constant action's held-out RMS: {constant:.3f}")
+
+    def stacked(keys: tuple[str, ...]) -> np.ndarray:
+        return np.concatenate([observations[key].reshape(len(labels), -1) for key in keys], axis=1)
+
     if args.curve:
-        inputs = np.concatenate([observations[key].reshape(len(labels), -1) for key in VARIANTS["gap_rows"]], axis=1)
+        inputs = stacked(VARIANTS["gap_rows"])
         training = np.setdiff1d(unique, np.unique(episodes[held]))
         result["curve"] = []
         for fraction in CURVE_FRACTIONS:
@@ -181,12 +185,12 @@ def main() -> None:
             result["curve"].append(figures)
             pairs, best = figures["training_pairs"], figures["best_heldout_rms"]
             print(f"{len(chosen):>6} training episodes ({pairs} pairs): best held out {best:.3f}")
-    for name, keys in () if args.curve else VARIANTS.items():
-        inputs = np.concatenate([observations[key].reshape(len(labels), -1) for key in keys], axis=1)
-        figures = fit(inputs, labels, held, args.epochs, args.seed)
-        result["variants"][name] = figures
-        train, heldout, best = figures["train_rms"], figures["heldout_rms"], figures["best_heldout_rms"]
-        print(f"{name:>14}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})")
+    else:
+        for name, keys in VARIANTS.items():
+            figures = fit(stacked(keys), labels, held, args.epochs, args.seed)
+            result["variants"][name] = figures
+            train, heldout, best = figures["train_rms"], figures["heldout_rms"], figures["best_heldout_rms"]
+            print(f"{name:>14}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))
