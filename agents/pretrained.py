@@ -5,9 +5,9 @@
 
 * ``card.json``: the run's command, seed, steps and wall time, the library versions,
   the test-seed figures of ``EVAL.json`` (``newtonpf eval --agent DIR/best_model.zip
-  --json EVAL.json``), and the success rate on the first :data:`CHECK_EPISODES` of
+  --json EVAL.json``), and the outcome of each of the first :data:`CHECK_EPISODES` of
   those test scenes, which the slow test ``tests/test_pretrained.py`` checks the
-  shipped agent still reaches;
+  shipped agent still reaches, episode by episode;
 * ``MODEL_CARD.md``: the same for people.
 
 ``newtonpf eval --agent pretrained:NAME`` then loads it.
@@ -24,8 +24,12 @@ from agents.evaluation import format_rate
 from agents.loading import AGENT_CARD, PRETRAINED_DIR
 from agents.zoo_config import CONFIG_DIR, config_path, read_entry
 
-#: Test episodes whose success a shipped agent must still reach (its card records the rate).
+#: Test episodes whose outcomes a shipped agent must still reach (its card records each one).
 CHECK_EPISODES = 40
+#: How many of those episodes may end otherwise on another machine: float rounding can flip a close call.
+CHECK_TOLERANCE = 2
+#: One letter per episode in a card's check: a success, a collision, or neither (a safe timeout).
+OUTCOME_CODES = {"success": "S", "collision": "C", "neither": "T"}
 #: Largest size of a shipped model [bytes]: the repository keeps no file over 5 MB.
 MAX_MODEL_BYTES = 5 * 1024 * 1024
 
@@ -101,6 +105,33 @@ def _run_wall_time(run: Path) -> float | None:
     return None
 
 
+def episode_outcomes(per_episode: list[dict[str, Any]]) -> str:
+    """The episodes' outcomes as one letter each (:data:`OUTCOME_CODES`), e.g. ``"TTSC"``.
+
+    Args:
+        per_episode: The ``per_episode`` records of an evaluation summary, in seed order.
+    """
+    return "".join(
+        OUTCOME_CODES["success" if e["success"] else "collision" if e["collision"] else "neither"] for e in per_episode
+    )
+
+
+def check_figures(per_episode: list[dict[str, Any]], seed: int) -> dict[str, Any]:
+    """A card's ``check``: the outcomes of the first :data:`CHECK_EPISODES` test episodes and their rates.
+
+    A rate alone lets a low-rate agent fall to nothing within any tolerance; the outcomes say which scenes it
+    reached and which it hit, so the slow test can hold it to them one by one.
+    """
+    episodes = per_episode[:CHECK_EPISODES]
+    return {
+        "episodes": len(episodes),
+        "seed": seed,
+        "success_rate": sum(bool(e["success"]) for e in episodes) / len(episodes),
+        "collision_rate": sum(bool(e["collision"]) for e in episodes) / len(episodes),
+        "outcomes": episode_outcomes(episodes),
+    }
+
+
 def package_agent(
     run: Path, name: str, evaluation: Path, model: str = "best_model.zip", destination: Path = PRETRAINED_DIR, note: str = ""
 ) -> Path:
@@ -120,7 +151,6 @@ def package_agent(
     summary: dict[str, Any] = json.loads(evaluation.read_text())
     if not str(summary.get("controller", "")).startswith("agent:") or summary.get("env_id") != config["env_id"]:
         raise ValueError(f"{evaluation} is not an evaluation of an agent on {config['env_id']}")
-    episodes = summary["per_episode"][:CHECK_EPISODES]
     folder = destination / name
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(model_file, folder / "model.zip")
@@ -151,11 +181,7 @@ def package_agent(
             "first_step_time_ms": summary.get("first_step_time_ms"),
         },
         "note": note,
-        "check": {
-            "episodes": len(episodes),
-            "seed": summary["seed"],
-            "success_rate": sum(bool(e["success"]) for e in episodes) / len(episodes),
-        },
+        "check": check_figures(summary["per_episode"], summary["seed"]),
     }
     (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
     (folder / "MODEL_CARD.md").write_text(model_card_markdown(card))
@@ -215,8 +241,10 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         "",
         card.get("note", ""),
         "",
-        f"On the first {card['check']['episodes']} of those scenes it succeeds in {100 * card['check']['success_rate']:.1f} %; "
-        "`tests/test_pretrained.py` checks that it still does.",
+        f"On the first {card['check']['episodes']} of those scenes it succeeds in {100 * card['check']['success_rate']:.1f} % "
+        f"and collides in {100 * card['check']['collision_rate']:.1f} %; `tests/test_pretrained.py` checks that it still "
+        f"ends each of them as it did then (S success, C collision, T neither: `{card['check']['outcomes']}`), "
+        f"all but at most {CHECK_TOLERANCE}.",
         "",
     ]
     return "\n".join(lines)

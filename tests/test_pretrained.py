@@ -11,7 +11,15 @@ import yaml
 import agents.loading
 from agents.evaluation import evaluate
 from agents.loading import load_agent, pretrained_names
-from agents.pretrained import CHECK_EPISODES, MAX_MODEL_BYTES, _portable_command, model_card_markdown, package_agent
+from agents.pretrained import (
+    CHECK_EPISODES,
+    CHECK_TOLERANCE,
+    MAX_MODEL_BYTES,
+    _portable_command,
+    episode_outcomes,
+    model_card_markdown,
+    package_agent,
+)
 from agents.seeds import TEST_SEED
 from agents.training import RunSpec, train
 
@@ -31,6 +39,7 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
     card = json.loads((folder / "card.json").read_text())
     assert card["algo"] == "ppo" and card["seed"] == 0 and card["test"]["episodes"] == 3
     assert card["check"]["episodes"] == 3 and card["test"]["success_rate"] == summary["success_rate"]
+    assert card["check"]["outcomes"] == episode_outcomes(summary["per_episode"]) and len(card["check"]["outcomes"]) == 3
     markdown = (folder / "MODEL_CARD.md").read_text()
     assert "## Retrain" in markdown and "--episodes 3` (test seeds" in markdown
     # An agent scored behind the filter: the card's command says so, so that it reproduces the figures.
@@ -42,6 +51,11 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
     (tmp_path / "other.json").write_text(json.dumps({**summary, "env_id": "NewtonPF/PlanarReach-v1"}))
     with pytest.raises(ValueError, match="is not an evaluation of an agent on NewtonPF/PlanarReachEasy-v1"):
         package_agent(run, "tiny", tmp_path / "other.json", destination=tmp_path / "pretrained")
+
+
+def test_outcomes_are_one_letter_per_episode() -> None:
+    success, collision, timeout = ({"success": s, "collision": c} for s, c in ((True, False), (False, True), (False, False)))
+    assert episode_outcomes([success, collision, timeout, timeout]) == "SCTT"
 
 
 def test_a_cards_command_retrains_into_runs_name_wherever_the_run_was() -> None:
@@ -76,4 +90,7 @@ def test_every_shipped_agent_loads_and_reaches_its_cards_success(name: str) -> N
         safety_filter=card["safety_filter"], progress=False,
     )  # fmt: skip
     # The evaluation is deterministic; the tolerance, two episodes of forty, absorbs float differences between machines.
-    assert abs(summary["success_rate"] - check["success_rate"]) <= 2 / check["episodes"]
+    # Episode by episode, so that a low-rate agent cannot fall to nothing, or trade its successes for crashes, unseen.
+    outcomes = episode_outcomes(summary["per_episode"])
+    differ = [i for i, (now, then) in enumerate(zip(outcomes, check["outcomes"], strict=True)) if now != then]
+    assert len(differ) <= CHECK_TOLERANCE, f"episodes {differ} now end {outcomes}, the card says {check['outcomes']}"
