@@ -126,6 +126,7 @@ def _train(args: argparse.Namespace) -> int:
         torch_threads=args.torch_threads,
         init=args.init,
         progress=not args.quiet,
+        reverse_starts=args.reverse_starts,
     )
     print(json.dumps(result, indent=2))
     return 0
@@ -306,6 +307,13 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--eval-freq", type=int, help="env steps between validations (default: a twentieth of the run)")
     training.add_argument("--eval-episodes", type=int, default=50, help="validation episodes each time (default: 50)")
     training.add_argument("--init", type=Path, help="ppo_from_dagger: the DAgger run's model.zip to start from")
+    training.add_argument(
+        "--reverse-starts",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="RL: start a share P of the training episodes on the way to a configuration at the goal (default: 0)",
+    )
     training.add_argument(
         "--torch-threads", type=int, default=1, help="threads torch may use (default: 1; more oversubscribe a shared machine)"
     )

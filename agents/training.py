@@ -55,6 +55,7 @@ from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
 from agents.zoo_config import ZooHyperparams, config_path, read_entry, resolve
 from controllers._validation import check_positive_int
+from gym_newtonpf.reverse_starts import ReverseStarts
 from gym_newtonpf.safety_filter import SECURITY_DISTANCE
 
 #: ``--algo`` names trained by an SB3 algorithm, with that algorithm and the shipped config file.
@@ -85,6 +86,7 @@ COMPARED_KEYS = (
     "eval_episodes",
     "hyperparams",
     "init",
+    "reverse_starts",
 )
 #: Largest run seed whose training scenes stay inside ``TRAINING_SEEDS``.
 MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
@@ -124,6 +126,8 @@ class RunSpec:
         torch_threads: Threads torch may use (module docstring).
         init: A PPO zip whose policy weights the run starts from (:data:`INIT_RUNS`); the
             config's ``policy_kwargs`` must build the same network.
+        reverse_starts: Share of training episodes, in [0, 1], that start on the way to the goal
+            (:class:`~gym_newtonpf.reverse_starts.ReverseStarts`); validation always starts upright.
     """
 
     algo: str
@@ -138,9 +142,13 @@ class RunSpec:
     eval_episodes: int = 50
     torch_threads: int = 1
     init: Path | None = None
+    reverse_starts: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive_int("torch_threads", self.torch_threads)
+        reverse = self.reverse_starts
+        if isinstance(reverse, bool) or not isinstance(reverse, (int, float)) or not 0.0 <= reverse <= 1.0:
+            raise ValueError(f"reverse_starts must be a share in [0, 1], got {reverse!r}")
         if self.algo not in SB3_RUNS:
             raise ValueError(f"algo must be one of {', '.join(SB3_RUNS)}, got {self.algo!r}")
         if (self.algo in INIT_RUNS) != (self.init is not None):
@@ -180,6 +188,8 @@ def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
         "config_file": str(path),
         "hyperparams": entry,
         "init": None if spec.init is None else str(spec.init),
+        # None rather than 0, so that the runs from before the option resume.
+        "reverse_starts": spec.reverse_starts or None,
     }
     return hyper, document
 
@@ -232,9 +242,18 @@ def save_model(model: Any, path: Path) -> None:
     os.replace(partial, path)
 
 
-def make_training_env(env_id: str, env_kwargs: dict[str, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
-    """One env as the run trains and validates on it: our env, the safety filter if asked, then the config's wrapper."""
-    return wrap_env(make_env(env_id, **env_kwargs), wrapper, safety_filter)
+def make_training_env(
+    env_id: str, env_kwargs: dict[str, Any], wrapper: str | None, safety_filter: bool, reverse_starts: float = 0.0
+) -> gym.Env[Any, Any]:
+    """One env as the run trains and validates on it: our env, the safety filter if asked, then the config's wrapper.
+
+    ``reverse_starts`` > 0 (training envs only) puts :class:`~gym_newtonpf.reverse_starts.ReverseStarts` around
+    the env itself, so that every other wrapper sees its starts as the env's.
+    """
+    env = make_env(env_id, **env_kwargs)
+    if reverse_starts:
+        env = ReverseStarts(env, reverse_starts)
+    return wrap_env(env, wrapper, safety_filter)
 
 
 def validation_record(env: gym.Env[Any, Any], policy: Any, episodes: int) -> dict[str, Any]:
@@ -386,7 +405,9 @@ class Run:
         hyper = self.hyper
 
         def make() -> gym.Env[Any, Any]:
-            return make_training_env(self.spec.env_id, hyper.env_kwargs, hyper.env_wrapper, self.spec.safety_filter)
+            return make_training_env(
+                self.spec.env_id, hyper.env_kwargs, hyper.env_wrapper, self.spec.safety_filter, self.spec.reverse_starts
+            )
 
         return make_vec_env(make, n_envs=n_envs, seed=seed)
 
@@ -504,6 +525,7 @@ def train_any(
     torch_threads: int = 1,
     init: Path | None = None,
     progress: bool = True,
+    reverse_starts: float = 0.0,
 ) -> dict[str, Any]:
     """Train (or resume) any algorithm of :data:`ALGOS`, as ``newtonpf train`` does; the run's result.
 
@@ -513,23 +535,27 @@ def train_any(
     Raises:
         ValueError: For an unknown ``algo``, an option the algorithm does not take (``waypoint`` reads its
             budget from its config: no ``steps``; imitation validates every round: no ``n_envs``,
-            ``safety_filter``, ``eval_freq`` or ``init``), or a bad spec.
+            ``safety_filter``, ``eval_freq``, ``init`` or ``reverse_starts``), or a bad spec.
     """
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
     if algo == "waypoint":
         from agents.waypoints import train_waypoints
 
-        if n_envs is not None or safety_filter or eval_freq is not None or steps is not None or init is not None:
+        rl_only = (n_envs, eval_freq, steps, init)
+        if safety_filter or reverse_starts or any(option is not None for option in rl_only):
             raise ValueError(
-                "--n-envs, --safety-filter, --eval-freq, --steps and --init are for RL; waypoint reads n_scenes from its config"
+                "--n-envs, --safety-filter, --eval-freq, --steps, --init and --reverse-starts are for RL; "
+                "waypoint reads n_scenes from its config"
             )
         return train_waypoints(env_id, seed, out, config, eval_episodes, progress)
     if algo in ("bc", "dagger"):
         from agents.imitation import ImitationSpec, train_imitation
 
-        if n_envs is not None or safety_filter or eval_freq is not None or init is not None:
-            raise ValueError(f"--n-envs, --safety-filter, --eval-freq and --init are for RL; {algo} validates every round")
+        if n_envs is not None or safety_filter or eval_freq is not None or init is not None or reverse_starts:
+            raise ValueError(
+                f"--n-envs, --safety-filter, --eval-freq, --init and --reverse-starts are for RL; {algo} validates every round"
+            )
         return train_imitation(ImitationSpec(algo, env_id, seed, out, steps, config, eval_episodes, torch_threads), progress)
     spec = RunSpec(
         algo,
@@ -544,5 +570,6 @@ def train_any(
         eval_episodes=eval_episodes,
         torch_threads=torch_threads,
         init=init,
+        reverse_starts=reverse_starts,
     )
     return train(spec, progress=progress)

@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from controllers.chain import SerialChain
 from controllers.field import PotentialField
@@ -199,14 +200,24 @@ def _placeable(
 
 
 def _reachable_without_collision(rng: np.random.Generator, chain: SerialChain, scene: Scene, params: PotentialParams) -> bool:
-    """Multi-start IK: damped least squares to the goal (no obstacles), then a collision check of the solution."""
+    return goal_configuration(rng, chain, scene, params) is not None
+
+
+def goal_configuration(
+    rng: np.random.Generator, chain: SerialChain, scene: Scene, params: PotentialParams
+) -> NDArray[np.float64] | None:
+    """A collision-free configuration [rad], ``(n,)``, that puts the end effector within 1 cm of the goal, or ``None``.
+
+    Multi-start IK: damped least squares to the goal (no obstacles) from :data:`IK_STARTS` random starts, from
+    gently to strongly curled, each solution checked against every :math:`\rho_0` zone; the first clear one is
+    returned. Every scene passes this check before use, with the same draws.
+    """
     cluttered = PotentialField(chain, scene.goal, scene.obstacles, params)
     arrays = chain_arrays(chain)
-    # Starts from gently to strongly curled, so that both kinds of solution are tried. The compiled IK loop is
-    # called directly: every argument is already checked, and this runs at every reset.
+    # The compiled IK loop is called directly: every argument is already checked, and this runs at every reset.
     for spread in np.linspace(0.05, 0.8, IK_STARTS):
         q0 = rng.normal(scale=spread, size=chain.n_joints)
         q, _, error = solve_ik_kernel(q0, *arrays, scene.goal, 0.01, 0.5, 0.01, 200)
         if error <= 0.01 and cluttered.evaluate(q, with_gradient=False).violation is None:
-            return True
-    return False
+            return np.asarray(q, dtype=np.float64)
+    return None
