@@ -148,21 +148,27 @@ def main() -> None:
     parser.add_argument(
         "--data",
         type=Path,
-        help="an .npz of the pairs: read if it exists (--pairs and --seed then do not apply), else collected and written",
+        help="an .npz of the pairs: read if it exists (collected with the same --pairs and --seed), else collected and written",
     )
     args = parser.parse_args()
     if args.pairs < 100 or args.epochs < 1:
         parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
     if args.data is not None and args.data.exists():
         with np.load(args.data) as stored:
+            # A file from another collection would give figures that the command line does not describe.
+            made = [int(v) for v in stored["collection"]] if "collection" in stored.files else None
+            if made != [args.pairs, args.seed]:
+                written = "an older version of this study" if made is None else f"--pairs {made[0]} --seed {made[1]}"
+                parser.error(f"{args.data} was collected by {written}, not --pairs {args.pairs} --seed {args.seed}")
             observations = {key[len("obs_") :]: stored[key] for key in stored.files if key.startswith("obs_")}
             labels, episodes = stored["actions"], stored["episode_ids"]
-        print(f"read {len(labels)} pairs from {args.data} (--pairs and --seed apply to a new collection only)")
+        print(f"read {len(labels)} pairs from {args.data} (--pairs {args.pairs} --seed {args.seed})")
     else:
         observations, labels, episodes = collect(args.pairs, args.seed)
         if args.data is not None:
             args.data.parent.mkdir(parents=True, exist_ok=True)
             arrays = {"actions": labels, "episode_ids": episodes, **{f"obs_{k}": v for k, v in observations.items()}}
+            arrays["collection"] = np.array([args.pairs, args.seed])
             np.savez(args.data, **arrays)  # type: ignore[arg-type]  # numpy types allow_pickle among the kwargs
     rng = np.random.default_rng(0)
     unique = np.unique(episodes)
