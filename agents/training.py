@@ -69,6 +69,7 @@ SB3_RUNS = {
     "residual_sac": ("sac", "residual_sac"),
     "ppo_ee": ("ppo", "ppo_ee"),
     "ppo_ee_shape": ("ppo", "ppo_ee_shape"),
+    "ppo_ee_goal": ("ppo", "ppo_ee_goal"),
     "ppo_from_dagger": ("ppo", "ppo_from_dagger"),
 }
 #: Runs that start from another run's policy (``init``), e.g. PPO fine-tuning the DAgger learner.

@@ -15,6 +15,7 @@ from gym_newtonpf.end_effector_action import (
     DEFAULT_SHAPE_MODES,
     EndEffectorAction,
     EndEffectorShapeAction,
+    EndEffectorShapeTowardGoal,
 )
 
 WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorAction"
@@ -131,3 +132,31 @@ def test_shape_modes_out_of_range_raise_errors_that_name_them() -> None:
     with pytest.raises(ValueError, match=r"action must be a finite \(6,\) array in \[-1, 1\]"):
         env.step(np.zeros(2, dtype=np.float32))
     env.close()
+
+
+def test_toward_goal_adds_the_action_to_a_straight_step_at_the_goal_and_walks_there_with_zero_action() -> None:
+    env = EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1", n_obstacles=0), max_step=0.01, toward_goal=True)
+    base = env.unwrapped
+    observation, _ = env.reset(seed=3)
+    for _ in range(20):  # away from the stretched start, where the Jacobian has rank 1
+        observation, *_ = env.step(np.array([0.5, -0.5], dtype=np.float32))
+    action = np.array([0.3, -0.6], dtype=np.float32)
+    jacobian = tip_jacobian(base.chain, base.joint_angles)
+    to_goal = (observation["desired_goal"] - observation["achieved_goal"])[:2].astype(np.float64)
+    assert np.linalg.norm(to_goal) > 0.01  # far enough that the script's step is cut to max_step
+    wanted = 0.01 * to_goal / np.linalg.norm(to_goal) + 0.01 * action.astype(np.float64)
+    expected = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + DEFAULT_DAMPING**2 * np.eye(2), wanted)
+    assert np.abs(expected).max() < base.max_joint_step
+    np.testing.assert_allclose(env.action(action) * base.max_joint_step, expected, rtol=1e-5, atol=1e-8)
+    # With nothing in the way, the zero action alone reaches the goal.
+    for _ in range(300):
+        observation, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        if terminated or truncated:
+            break
+    assert info["is_success"]
+    env.close()
+    with pytest.raises(ValueError, match="toward_goal must be True or False, got 1"):
+        EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), toward_goal=1)  # type: ignore[arg-type]
+    shaped = EndEffectorShapeTowardGoal(gym.make("NewtonPF/PlanarReachEasy-v1"))
+    assert shaped.toward_goal and shaped.shape_modes == DEFAULT_SHAPE_MODES and shaped.action_space.shape == (6,)
+    shaped.close()
