@@ -1,0 +1,72 @@
+"""What does the tip script alone reach? The baseline that ``--algo ppo_ee_goal`` corrects (README, RL).
+
+    .venv/bin/python studies/tip_script.py --episodes 1100 --json results/tip_script.json
+
+``EndEffectorShapeTowardGoal`` (``gym_newtonpf/end_effector_action.py``) adds the agent's action to a step that
+heads the tip straight for the goal. This study drives it with the zero action, the script on its own, on the
+test scenes of ``--env`` (seed 2,000,000 + i, as ``newtonpf eval``), behind the safety filter and without it, and
+prints success and collisions with their 95 % Wilson intervals. The script knows the goal and the arm's
+kinematics, nothing of the obstacles; what an agent trained through the wrapper reaches beyond these figures is
+what it learned. 1,100 episodes per setting on easy took about 6 min each on the 2-core CI machine, beside a
+training run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.evaluation import make_env, run_episode, summarise, wrap_env
+from agents.seeds import TEST_SEED
+
+WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal"
+
+
+class ZeroAction:
+    """The zero action of the wrapped env's action space, through SB3's ``predict`` interface."""
+
+    def __init__(self, size: int) -> None:
+        self.action = np.zeros(size, dtype=np.float32)
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True) -> Any:
+        return self.action.copy(), state
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="NewtonPF/PlanarReachEasy-v1", help="one of our random levels")
+    parser.add_argument("--episodes", type=int, default=200, help="test scenes per setting (default 200)")
+    parser.add_argument("--json", type=Path, help="write the summaries here")
+    args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    result: dict[str, Any] = {"env_id": args.env, "wrapper": WRAPPER, "seed": TEST_SEED}
+    for safety_filter in (True, False):
+        env = wrap_env(make_env(args.env), WRAPPER, safety_filter)
+        policy = ZeroAction(int(np.prod(env.action_space.shape or (0,))))
+        records = [run_episode(env, policy, TEST_SEED + i) for i in range(args.episodes)]
+        env.close()
+        summary = summarise(args.env, "tip script", TEST_SEED, records)
+        summary.pop("per_episode")
+        name = "filter" if safety_filter else "no_filter"
+        result[name] = summary
+        low, high = summary["success_ci95"]
+        c_low, c_high = summary["collision_ci95"]
+        print(
+            f"safety filter {'on ' if safety_filter else 'off'}: success {100 * summary['success_rate']:.1f} % "
+            f"[{100 * low:.1f}, {100 * high:.1f}], collisions {100 * summary['collision_rate']:.1f} % "
+            f"[{100 * c_low:.1f}, {100 * c_high:.1f}] of {args.episodes}",
+            flush=True,
+        )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
