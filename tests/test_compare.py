@@ -53,7 +53,8 @@ def test_build_cells_orders_controllers_then_learned_and_names_bad_input() -> No
     shipped = build_cells([EASY], None, [], pretrained=True)
     assert [(c.method, c.pretrained, c.kind, c.safety_filter) for c in shipped] == [
         ("ppo", "ppo-easy", "pretrained", False),
-        ("ppo_ee_shape", "ppo-ee-shape-easy", "pretrained", True),  # shipped from behind the filter: scored behind it
+        ("ppo_ee_goal", "ppo-ee-goal-easy", "pretrained", True),  # shipped from behind the filter: scored behind it
+        ("ppo_ee_shape", "ppo-ee-shape-easy", "pretrained", True),
     ]
     both = build_cells([EASY], ["ppo_ee_shape"], [], safety_filter="both", pretrained=True)
     assert [c.safety_filter for c in both] == [False, True]
