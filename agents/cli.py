@@ -312,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         metavar="P",
-        help="RL: start a share P of the training episodes on the way to a configuration at the goal (default: 0)",
+        help="RL: a share P of the training resets try a start on the way to a configuration at the goal (default: 0)",
     )
     training.add_argument(
         "--torch-threads", type=int, default=1, help="threads torch may use (default: 1; more oversubscribe a shared machine)"

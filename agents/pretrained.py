@@ -119,8 +119,9 @@ def episode_outcomes(per_episode: list[dict[str, Any]]) -> str:
 def check_figures(per_episode: list[dict[str, Any]], seed: int) -> dict[str, Any]:
     """A card's ``check``: the outcomes of the first :data:`CHECK_EPISODES` test episodes and their rates.
 
-    A rate alone lets a low-rate agent fall to nothing within any tolerance; the outcomes say which scenes it
-    reached and which it hit, so the slow test can hold it to them one by one.
+    A rate alone lets an agent reach other scenes, or trade successes for crashes, within its tolerance; the
+    outcomes say which scenes it reached and which it hit, so the slow test can hold it to them one by one (and an
+    agent that reached any of them to reaching one still).
     """
     episodes = per_episode[:CHECK_EPISODES]
     return {

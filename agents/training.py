@@ -44,6 +44,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from numbers import Real
 from pathlib import Path
 from typing import Any
 
@@ -127,7 +128,7 @@ class RunSpec:
         torch_threads: Threads torch may use (module docstring).
         init: A PPO zip whose policy weights the run starts from (:data:`INIT_RUNS`); the
             config's ``policy_kwargs`` must build the same network.
-        reverse_starts: Share of training episodes, in [0, 1], that start on the way to the goal
+        reverse_starts: Share of training resets, in [0, 1], that try a start on the way to the goal
             (:class:`~gym_newtonpf.reverse_starts.ReverseStarts`); validation always starts upright.
     """
 
@@ -148,7 +149,7 @@ class RunSpec:
     def __post_init__(self) -> None:
         check_positive_int("torch_threads", self.torch_threads)
         reverse = self.reverse_starts
-        if isinstance(reverse, bool) or not isinstance(reverse, (int, float)) or not 0.0 <= reverse <= 1.0:
+        if isinstance(reverse, bool) or not isinstance(reverse, Real) or not 0.0 <= reverse <= 1.0:
             raise ValueError(f"reverse_starts must be a share in [0, 1], got {reverse!r}")
         if self.algo not in SB3_RUNS:
             raise ValueError(f"algo must be one of {', '.join(SB3_RUNS)}, got {self.algo!r}")

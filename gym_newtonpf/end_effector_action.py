@@ -101,7 +101,7 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
 
     Raises:
         ValueError: If ``env`` is not one of ours or its arm is not planar, ``max_step`` or ``damping``
-            is not positive, or ``shape_modes`` is not an integer in ``[0, n]``.
+            is not positive, ``shape_modes`` is not an integer in ``[0, n]``, or ``toward_goal`` is not a bool.
     """
 
     def __init__(

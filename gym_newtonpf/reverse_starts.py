@@ -13,11 +13,14 @@ reset, with probability :math:`p` (``probability``), the episode starts at
 
 on the straight joint-space line from the scene's start :math:`q_s` (upright) to
 a collision-free configuration :math:`q^*` that puts the end effector within 1 cm
-of the goal: the one the scene sampler's check finds
-(:func:`~gym_newtonpf.scene_sampler.goal_configuration`, multi-start damped least
-squares). A start that lies in a forbidden zone or outside the joint limits, or a
-scene where no :math:`q^*` is found, falls back to the scene's own start. The
-rest of the episode is the env's: the same scene, goal, rewards and end.
+of the goal, found by the same multi-start damped least squares as the scene
+sampler's check (:func:`~gym_newtonpf.scene_sampler.goal_configuration`), from the
+wrapper's own draws. A start that lies in a forbidden zone or outside the joint
+limits, or a scene where no :math:`q^*` is found, falls back to the scene's own
+start, without a second draw: on ``easy`` about three resets in four that try
+find a clear start (114 of 150 with :math:`p = 1`), so :math:`p = 0.5` starts
+some 38 % of the episodes on the way. The rest of the episode is the env's: the
+same scene, goal, rewards and end.
 
 It is inverse kinematics of the goal, not an expert: no action of any controller
 enters it, only where an episode begins. So it is for training only; evaluate on
@@ -30,6 +33,7 @@ same starts every time and the env's scene sequence is the same as without it.
 
 from __future__ import annotations
 
+from numbers import Real
 from typing import Any
 
 import gymnasium as gym
@@ -47,7 +51,7 @@ class ReverseStarts(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
 
     Args:
         env: A :class:`~gym_newtonpf.reach_env.ReachEnv`, possibly wrapped.
-        probability: :math:`p`, the share of resets that start on the way, in [0, 1].
+        probability: :math:`p`, the share of resets that try a start on the way, in [0, 1].
 
     Raises:
         TypeError: If ``env`` is not one of ours.
@@ -58,9 +62,9 @@ class ReverseStarts(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
         super().__init__(env)
         if not isinstance(env.unwrapped, ReachEnv):
             raise TypeError(f"ReverseStarts wraps a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
-        if isinstance(probability, bool) or not isinstance(probability, (int, float)) or not 0.0 <= probability <= 1.0:
+        if isinstance(probability, bool) or not isinstance(probability, Real) or not 0.0 <= probability <= 1.0:
             raise ValueError(f"probability must be a number in [0, 1], got {probability!r}")
-        self.probability = float(probability)
+        self.probability: float = float(probability)
         self._rng: np.random.Generator | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:

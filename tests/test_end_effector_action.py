@@ -17,6 +17,7 @@ from gym_newtonpf.end_effector_action import (
     EndEffectorShapeAction,
     EndEffectorShapeTowardGoal,
 )
+from gym_newtonpf.scenes import Scene
 
 WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorAction"
 
@@ -154,6 +155,14 @@ def test_toward_goal_adds_the_action_to_a_straight_step_at_the_goal_and_walks_th
         if terminated or truncated:
             break
     assert info["is_success"]
+    # Within max_step of the goal the script asks for the whole remaining displacement, not max_step of it.
+    q = base.joint_angles.copy()
+    tip = forward_kinematics(base.chain, q).ee_position
+    near = tip + np.array([0.004, -0.003, 0.0])
+    env.reset(options={"scene": Scene("near", near, (), q)})
+    jacobian = tip_jacobian(base.chain, q)
+    expected = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + DEFAULT_DAMPING**2 * np.eye(2), near[:2] - tip[:2])
+    np.testing.assert_allclose(env.action(np.zeros(2, dtype=np.float32)) * base.max_joint_step, expected, rtol=1e-5, atol=1e-9)
     env.close()
     with pytest.raises(ValueError, match="toward_goal must be True or False, got 1"):
         EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), toward_goal=1)  # type: ignore[arg-type]

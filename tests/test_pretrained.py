@@ -94,3 +94,5 @@ def test_every_shipped_agent_loads_and_reaches_its_cards_success(name: str) -> N
     outcomes = episode_outcomes(summary["per_episode"])
     differ = [i for i, (now, then) in enumerate(zip(outcomes, check["outcomes"], strict=True)) if now != then]
     assert len(differ) <= CHECK_TOLERANCE, f"episodes {differ} now end {outcomes}, the card says {check['outcomes']}"
+    # The tolerance must not let an agent that reached a scene fall to reaching none.
+    assert outcomes.count("S") >= min(1, check["outcomes"].count("S")), f"no success left: {outcomes}"

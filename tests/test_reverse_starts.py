@@ -48,7 +48,7 @@ def test_probability_zero_leaves_every_episode_as_the_env_has_it() -> None:
     wrapped.close()
 
 
-def _starts(env: ReverseStarts, seed: int, resets: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
+def _starts(env: ReverseStarts, seed: int, resets: int) -> list[tuple[float, np.ndarray, Any]]:
     """Each reset's fraction, start and goal; every start checked clear of the forbidden zones on the way."""
     env.reset(seed=seed)
     out = []
@@ -56,7 +56,7 @@ def _starts(env: ReverseStarts, seed: int, resets: int) -> list[tuple[float, np.
         _, info = env.reset()
         base = env.unwrapped
         assert base.field.evaluate(base.scene.start, with_gradient=False).violation is None
-        out.append((info["start_fraction"], base.scene.start.copy(), base.scene.goal.copy()))
+        out.append((info["start_fraction"], base.scene.start.copy(), base.scene))
     return out
 
 
@@ -67,16 +67,20 @@ def test_probability_one_starts_clear_between_upright_and_the_goal_and_a_seed_re
     assert len(moved) >= 6  # a start falls back to upright only where it would sit in a forbidden zone
     for fraction, start in moved:
         assert 0.0 < fraction < 1.0 and np.abs(start).max() > 0.0
-        assert np.all(np.abs(start) <= np.pi)
+        limits = env.unwrapped.chain.joint_limits
+        assert np.all((start >= limits[:, 0]) & (start <= limits[:, 1]))
     for (fraction, start, _), (now_fraction, now_start, _) in zip(starts, _starts(env, 3, 12), strict=True):
         assert fraction == now_fraction
         np.testing.assert_array_equal(start, now_start)
     # The starts come from the wrapper's own draws: the scenes are the env's, seed for seed.
     plain = gym.make(ENV_ID)
     plain.reset(seed=3)
-    for _, _, goal in starts:
+    for _, _, scene in starts:
         plain.reset()
-        np.testing.assert_array_equal(plain.unwrapped.scene.goal, goal)
+        np.testing.assert_array_equal(plain.unwrapped.scene.goal, scene.goal)
+        for mine, theirs in zip(plain.unwrapped.scene.obstacles, scene.obstacles, strict=True):
+            np.testing.assert_array_equal(mine.center, theirs.center)
+            assert mine.radius == theirs.radius
     plain.close()
     env.close()
 
@@ -105,6 +109,12 @@ def test_a_callers_start_is_left_alone() -> None:
     _, info = env.reset(options={"scene": scene, "start": start})
     assert info["start_fraction"] == 0.0
     np.testing.assert_array_equal(env.unwrapped.scene.start, start)
+    env.close()
+
+
+def test_a_numpy_probability_is_a_number() -> None:
+    env = ReverseStarts(gym.make(ENV_ID), probability=np.float32(0.25))
+    assert env.probability == 0.25
     env.close()
 
 
