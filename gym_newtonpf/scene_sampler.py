@@ -208,10 +208,10 @@ def goal_configuration(
 ) -> NDArray[np.float64] | None:
     r"""A collision-free configuration [rad], ``(n,)``, that puts the end effector within 1 cm of the goal, or ``None``.
 
-        Multi-start IK: damped least squares to the goal (no obstacles) from :data:`IK_STARTS` random starts drawn from
-        ``rng``, from gently to strongly curled, each solution checked against every :math:`
-    ho_0` zone; the first clear
-        one is returned. Every scene passes this check before use (:func:`sample_scene`); joint limits are not checked.
+    Multi-start IK: damped least squares to the goal (no obstacles) from :data:`IK_STARTS` random starts drawn from
+    ``rng``, from gently to strongly curled, each solution checked against every :math:`\rho_0` zone; the first
+    clear one is returned. Every scene passes this check before use (:func:`sample_scene`); joint limits are not
+    checked.
     """
     cluttered = PotentialField(chain, scene.goal, scene.obstacles, params)
     arrays = chain_arrays(chain)
