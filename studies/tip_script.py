@@ -18,23 +18,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import gym_newtonpf  # noqa: F401  (registers the envs)
-from agents.evaluation import make_env, run_episode, summarise, wrap_env
+from agents.evaluation import ZeroPolicy, format_rate, make_env, run_episode, summarise, wrap_env
 from agents.seeds import TEST_SEED
 
 WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal"
-
-
-class ZeroAction:
-    """The zero action of the wrapped env's action space, through SB3's ``predict`` interface."""
-
-    def __init__(self, size: int) -> None:
-        self.action = np.zeros(size, dtype=np.float32)
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True) -> Any:
-        return self.action.copy(), state
 
 
 def main() -> None:
@@ -48,21 +36,16 @@ def main() -> None:
     result: dict[str, Any] = {"env_id": args.env, "wrapper": WRAPPER, "seed": TEST_SEED}
     for safety_filter in (True, False):
         env = wrap_env(make_env(args.env), WRAPPER, safety_filter)
-        policy = ZeroAction(int(np.prod(env.action_space.shape or (0,))))
+        policy = ZeroPolicy(env)  # the wrapper's zero action: the script alone
         records = [run_episode(env, policy, TEST_SEED + i) for i in range(args.episodes)]
         env.close()
         summary = summarise(args.env, "tip script", TEST_SEED, records)
         summary.pop("per_episode")
         name = "filter" if safety_filter else "no_filter"
         result[name] = summary
-        low, high = summary["success_ci95"]
-        c_low, c_high = summary["collision_ci95"]
-        print(
-            f"safety filter {'on ' if safety_filter else 'off'}: success {100 * summary['success_rate']:.1f} % "
-            f"[{100 * low:.1f}, {100 * high:.1f}], collisions {100 * summary['collision_rate']:.1f} % "
-            f"[{100 * c_low:.1f}, {100 * c_high:.1f}] of {args.episodes}",
-            flush=True,
-        )
+        success = format_rate(summary["success_rate"], summary["success_ci95"])
+        collisions = format_rate(summary["collision_rate"], summary["collision_ci95"])
+        print(f"safety filter {'on ' if safety_filter else 'off'}: success {success}, collisions {collisions} of {args.episodes}")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")
