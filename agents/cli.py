@@ -127,6 +127,7 @@ def _train(args: argparse.Namespace) -> int:
         init=args.init,
         progress=not args.quiet,
         reverse_starts=args.reverse_starts,
+        filter_penalty=args.filter_penalty,
     )
     print(json.dumps(result, indent=2))
     return 0
@@ -313,6 +314,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         metavar="P",
         help="RL: a share P of the training resets try a start on the way to a configuration at the goal (default: 0)",
+    )
+    training.add_argument(
+        "--filter-penalty",
+        type=float,
+        default=0.0,
+        metavar="K",
+        help="RL, with --safety-filter: take K (1 - s) from each training step's reward, s the filter's scale (default: 0)",
     )
     training.add_argument(
         "--torch-threads", type=int, default=1, help="threads torch may use (default: 1; more oversubscribe a shared machine)"

@@ -356,14 +356,19 @@ def evaluate(
     return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra}
 
 
-def wrap_env(env: gym.Env[Any, Any], wrapper: str | None, safety_filter: bool) -> gym.Env[Any, Any]:
+def wrap_env(
+    env: gym.Env[Any, Any], wrapper: str | None, safety_filter: bool, intervention_penalty: float = 0.0
+) -> gym.Env[Any, Any]:
     """``env`` inside the safety filter, if asked, and then ``wrapper`` (a dotted class name), as training wraps it.
 
     The filter judges the joint action the env takes, so it goes inside a wrapper that maps the agent's action to
     another (end-effector displacements, a residual on the expert's action); observation wrappers commute with it.
+    ``intervention_penalty`` is the filter's (:class:`~gym_newtonpf.safety_filter.SafetyFilter`), for training only.
     """
+    if intervention_penalty and not safety_filter:
+        raise ValueError(f"intervention_penalty {intervention_penalty} needs the safety filter, which it penalises")
     if safety_filter:
-        env = SafetyFilter(env)
+        env = SafetyFilter(env, intervention_penalty=intervention_penalty)
     if wrapper is not None:
         from agents.zoo_config import load_class
 

@@ -55,7 +55,7 @@ from agents.evaluation import make_env, run_episode, summarise, wrap_env
 from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
 from agents.zoo_config import ZooHyperparams, config_path, read_entry, resolve
-from controllers._validation import check_positive_int
+from controllers._validation import check_non_negative, check_positive_int
 from gym_newtonpf.reverse_starts import ReverseStarts
 from gym_newtonpf.safety_filter import SECURITY_DISTANCE
 
@@ -89,6 +89,7 @@ COMPARED_KEYS = (
     "hyperparams",
     "init",
     "reverse_starts",
+    "filter_penalty",
 )
 #: Largest run seed whose training scenes stay inside ``TRAINING_SEEDS``.
 MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
@@ -130,6 +131,8 @@ class RunSpec:
             config's ``policy_kwargs`` must build the same network.
         reverse_starts: Share of training resets, in [0, 1], that try a start on the way to the goal
             (:class:`~gym_newtonpf.reverse_starts.ReverseStarts`); validation always starts upright.
+        filter_penalty: :math:`\\kappa \\ge 0` of the safety filter's intervention penalty on the training envs
+            (:class:`~gym_newtonpf.safety_filter.SafetyFilter`); needs ``safety_filter``. Validation is unpenalised.
     """
 
     algo: str
@@ -145,9 +148,13 @@ class RunSpec:
     torch_threads: int = 1
     init: Path | None = None
     reverse_starts: float = 0.0
+    filter_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive_int("torch_threads", self.torch_threads)
+        check_non_negative("filter_penalty", self.filter_penalty)
+        if self.filter_penalty and not self.safety_filter:
+            raise ValueError(f"filter_penalty {self.filter_penalty} needs safety_filter, whose interventions it penalises")
         reverse = self.reverse_starts
         if isinstance(reverse, bool) or not isinstance(reverse, Real) or not 0.0 <= reverse <= 1.0:
             raise ValueError(f"reverse_starts must be a share in [0, 1], got {reverse!r}")
@@ -192,6 +199,7 @@ def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
         "init": None if spec.init is None else str(spec.init),
         # None rather than 0, so that the runs from before the option resume.
         "reverse_starts": spec.reverse_starts or None,
+        "filter_penalty": spec.filter_penalty or None,
     }
     return hyper, document
 
@@ -245,17 +253,23 @@ def save_model(model: Any, path: Path) -> None:
 
 
 def make_training_env(
-    env_id: str, env_kwargs: dict[str, Any], wrapper: str | None, safety_filter: bool, reverse_starts: float = 0.0
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    wrapper: str | None,
+    safety_filter: bool,
+    reverse_starts: float = 0.0,
+    filter_penalty: float = 0.0,
 ) -> gym.Env[Any, Any]:
     """One env as the run trains and validates on it: our env, the safety filter if asked, then the config's wrapper.
 
     ``reverse_starts`` > 0 (training envs only) puts :class:`~gym_newtonpf.reverse_starts.ReverseStarts` around
-    the env itself, so that every other wrapper sees its starts as the env's.
+    the env itself, so that every other wrapper sees its starts as the env's. ``filter_penalty`` (training envs
+    only) is the filter's intervention penalty.
     """
     env = make_env(env_id, **env_kwargs)
     if reverse_starts:
         env = ReverseStarts(env, reverse_starts)
-    return wrap_env(env, wrapper, safety_filter)
+    return wrap_env(env, wrapper, safety_filter, filter_penalty)
 
 
 def validation_record(env: gym.Env[Any, Any], policy: Any, episodes: int) -> dict[str, Any]:
@@ -407,8 +421,9 @@ class Run:
         hyper = self.hyper
 
         def make() -> gym.Env[Any, Any]:
+            spec = self.spec
             return make_training_env(
-                self.spec.env_id, hyper.env_kwargs, hyper.env_wrapper, self.spec.safety_filter, self.spec.reverse_starts
+                spec.env_id, hyper.env_kwargs, hyper.env_wrapper, spec.safety_filter, spec.reverse_starts, spec.filter_penalty
             )
 
         return make_vec_env(make, n_envs=n_envs, seed=seed)
@@ -528,6 +543,7 @@ def train_any(
     init: Path | None = None,
     progress: bool = True,
     reverse_starts: float = 0.0,
+    filter_penalty: float = 0.0,
 ) -> dict[str, Any]:
     """Train (or resume) any algorithm of :data:`ALGOS`, as ``newtonpf train`` does; the run's result.
 
@@ -537,7 +553,7 @@ def train_any(
     Raises:
         ValueError: For an unknown ``algo``, an option the algorithm does not take (``waypoint`` reads its
             budget from its config: no ``steps``; imitation validates every round: no ``n_envs``,
-            ``safety_filter``, ``eval_freq``, ``init`` or ``reverse_starts``), or a bad spec.
+            ``safety_filter``, ``eval_freq``, ``init``, ``reverse_starts`` or ``filter_penalty``), or a bad spec.
     """
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
@@ -545,18 +561,20 @@ def train_any(
         from agents.waypoints import train_waypoints
 
         rl_only = (n_envs, eval_freq, steps, init)
-        if safety_filter or reverse_starts or any(option is not None for option in rl_only):
+        if safety_filter or reverse_starts or filter_penalty or any(option is not None for option in rl_only):
             raise ValueError(
-                "--n-envs, --safety-filter, --eval-freq, --steps, --init and --reverse-starts are for RL; "
+                "--n-envs, --safety-filter, --eval-freq, --steps, --init, --reverse-starts and --filter-penalty are for RL; "
                 "waypoint reads n_scenes from its config"
             )
         return train_waypoints(env_id, seed, out, config, eval_episodes, progress)
     if algo in ("bc", "dagger"):
         from agents.imitation import ImitationSpec, train_imitation
 
-        if n_envs is not None or safety_filter or eval_freq is not None or init is not None or reverse_starts:
+        rl_options = (safety_filter, reverse_starts, filter_penalty, n_envs is not None, eval_freq is not None, init is not None)
+        if any(rl_options):
             raise ValueError(
-                f"--n-envs, --safety-filter, --eval-freq, --init and --reverse-starts are for RL; {algo} validates every round"
+                "--n-envs, --safety-filter, --eval-freq, --init, --reverse-starts and --filter-penalty are for RL; "
+                f"{algo} validates every round"
             )
         return train_imitation(ImitationSpec(algo, env_id, seed, out, steps, config, eval_episodes, torch_threads), progress)
     spec = RunSpec(
@@ -573,5 +591,6 @@ def train_any(
         torch_threads=torch_threads,
         init=init,
         reverse_starts=reverse_starts,
+        filter_penalty=filter_penalty,
     )
     return train(spec, progress=progress)

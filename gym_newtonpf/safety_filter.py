@@ -22,6 +22,18 @@ As in the expert, :math:`s` is computed for the motion the arm will make: a
 joint that would pass its limit stops there, so its share is left out.
 ``info["safety_filter_scale"]`` reports :math:`s` at every step, so a result can
 say how often the filter acted.
+
+**Training to do without it** (``intervention_penalty`` :math:`\kappa > 0`). A policy
+trained behind the filter may lean on it: ``pretrained:ppo-ee-goal-easy`` collides in
+46 % of the test scenes once it is taken away. With :math:`\kappa` the wrapper takes
+:math:`\kappa (1 - s)` from every step's reward, so that pushing into an obstacle
+costs something even where the filter stops it (a shield that punishes, after
+Alshiekh et al., 2018). The env's rewards keep their order of returns (every crash
+below every safe episode, every success above every failure of its scene;
+:mod:`gym_newtonpf.reward`) only if no episode can lose more than the slack those
+inequalities leave, so the wrapper refuses a :math:`\kappa` with :math:`\kappa T`
+at or above it, for the horizon :math:`T` (``max_episode_steps``). A training signal,
+not a measure: evaluations use :math:`\kappa = 0`.
 """
 
 from __future__ import annotations
@@ -36,10 +48,24 @@ from controllers._validation import check_in_range, check_non_negative
 from controllers.damper import compute_damper_scale
 from gym_newtonpf.expert import DAMPER_FRACTION
 from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reward import PROGRESS_BOUND, RewardParams
 
 #: The filter's security distance :math:`d_s` [m] (:mod:`controllers.damper`): a policy that keeps pushing towards an
 #: obstacle ends this far from its zone rather than in contact, which the environment counts as a collision.
 SECURITY_DISTANCE = 0.005
+
+
+def penalty_slack(params: RewardParams) -> float:
+    """The most an episode's rewards may lose, beyond the env's own, with the order of returns kept.
+
+    Dense: a crash stays below every safe episode while :math:`P - 2 (2 + w_c)` exceeds the loss, and a
+    success above every failure of its scene while :math:`B - 2 w_c` does (:mod:`gym_newtonpf.reward`).
+    Sparse: a crash returns -1, a safe failure 0 and a success +1, so the slack is 1.
+    """
+    if params.reward_type == "sparse":
+        return 1.0
+    crash = params.collision_penalty - 2.0 * (PROGRESS_BOUND + params.clearance_weight)
+    return min(crash, params.success_bonus - 2.0 * params.clearance_weight)
 
 
 def damper_scale(
@@ -64,20 +90,38 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         fraction: :math:`\\eta \\in (0, 1]`, the largest share of any gap one tick may
             close; the expert's :data:`~gym_newtonpf.expert.DAMPER_FRACTION` by default.
         security_distance: :math:`d_s \\ge 0` [m], the gap the filter holds a policy off at.
+        intervention_penalty: :math:`\\kappa \\ge 0`, taken from the reward times :math:`1 - s` at every
+            step (module docstring); 0, the default, leaves the rewards alone.
 
     Raises:
-        ValueError: If ``env`` is not one of ours, ``fraction`` is outside (0, 1] or
-            ``security_distance`` is negative.
+        ValueError: If ``env`` is not one of ours, ``fraction`` is outside (0, 1],
+            ``security_distance`` or ``intervention_penalty`` is negative, or the penalty could
+            cost an episode of ``env``'s horizon as much as :func:`penalty_slack` (or the env has no horizon).
     """
 
     def __init__(
-        self, env: gym.Env[Any, Any], fraction: float = DAMPER_FRACTION, security_distance: float = SECURITY_DISTANCE
+        self,
+        env: gym.Env[Any, Any],
+        fraction: float = DAMPER_FRACTION,
+        security_distance: float = SECURITY_DISTANCE,
+        intervention_penalty: float = 0.0,
     ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, ReachEnv):
             raise ValueError(f"SafetyFilter needs a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
         self.fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
         self.security_distance = check_non_negative("security_distance", security_distance)
+        self.intervention_penalty = check_non_negative("intervention_penalty", intervention_penalty)
+        if self.intervention_penalty > 0.0:
+            horizon = env.spec.max_episode_steps if env.spec is not None else None
+            if horizon is None:
+                raise ValueError("intervention_penalty needs an env with a horizon (max_episode_steps), to bound its total")
+            slack = penalty_slack(env.unwrapped.reward_params)
+            if not self.intervention_penalty * horizon < slack:
+                raise ValueError(
+                    f"intervention_penalty must be < {slack:.4g} / {horizon} steps = {slack / horizon:.4g} "
+                    f"(beyond it a penalised episode could rank below a crash), got {self.intervention_penalty}"
+                )
 
     def filter(self, action: NDArray[np.float32]) -> tuple[NDArray[np.float32], float]:
         """The filtered action for the current state, and the scale :math:`s \\in [0, 1]` it applied."""
@@ -98,4 +142,4 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         filtered, scale = self.filter(action)
         observation, reward, terminated, truncated, info = self.env.step(filtered)
         info["safety_filter_scale"] = scale
-        return observation, float(reward), terminated, truncated, info
+        return observation, float(reward) - self.intervention_penalty * (1.0 - scale), terminated, truncated, info

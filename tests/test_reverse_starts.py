@@ -147,5 +147,36 @@ def test_training_applies_it_to_the_training_envs_only_and_records_it(tmp_path: 
         train(RunSpec("ppo", ENV_ID, 0, out, config=config, steps=128, n_envs=2, eval_freq=128, eval_episodes=2), progress=False)
     with pytest.raises(ValueError, match=r"reverse_starts must be a share in \[0, 1\], got 2"):
         RunSpec("ppo", ENV_ID, 0, out, reverse_starts=2)
-    with pytest.raises(ValueError, match="--reverse-starts are for RL"):
+    with pytest.raises(ValueError, match="--reverse-starts and --filter-penalty are for RL"):
         train_any("bc", ENV_ID, 0, tmp_path / "bc", reverse_starts=0.5)
+
+
+def test_the_filter_penalty_goes_to_the_training_envs_only_and_is_recorded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import agents.evaluation
+    from gym_newtonpf.safety_filter import SafetyFilter
+
+    made: list[SafetyFilter] = []
+
+    class Counted(SafetyFilter):
+        def __init__(self, env: gym.Env[Any, Any], **kwargs: Any) -> None:
+            super().__init__(env, **kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(agents.evaluation, "SafetyFilter", Counted)
+    config = tiny_config(tmp_path, "ppo", ENV_ID)
+    out = tmp_path / "run"
+    options = {"config": config, "steps": 128, "n_envs": 2, "eval_freq": 128, "eval_episodes": 2, "safety_filter": True}
+    train(RunSpec("ppo", ENV_ID, 0, out, filter_penalty=0.002, **options), progress=False)
+    # The two training envs pay it; the validation env, made last, does not.
+    assert [env.intervention_penalty for env in made] == [0.002, 0.002, 0.0]
+    assert json.loads((out / "config.json").read_text())["filter_penalty"] == 0.002
+    with pytest.raises(ValueError, match="holds a run with other filter_penalty"):
+        train(RunSpec("ppo", ENV_ID, 0, out, **options), progress=False)
+    with pytest.raises(ValueError, match=r"filter_penalty 0\.002 needs safety_filter"):
+        RunSpec("ppo", ENV_ID, 0, out, filter_penalty=0.002)
+    with pytest.raises(ValueError, match=r"filter_penalty must be >= 0, got -1"):
+        RunSpec("ppo", ENV_ID, 0, out, safety_filter=True, filter_penalty=-1)
+    with pytest.raises(ValueError, match="--filter-penalty are for RL"):
+        train_any("dagger", ENV_ID, 0, tmp_path / "dagger", filter_penalty=0.002)

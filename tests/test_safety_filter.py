@@ -121,3 +121,56 @@ def test_the_filter_holds_a_policy_that_keeps_pushing_at_its_security_distance()
     # With one the arm stops short of it.
     collided, closest = outcomes[SECURITY_DISTANCE]
     assert not collided and closest >= 0.5 * SECURITY_DISTANCE, outcomes
+
+
+def test_the_intervention_penalty_takes_kappa_times_what_the_filter_removed() -> None:
+    from controllers.damper import compute_gap_rows
+
+    kappa = 0.002
+    plain = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"))
+    penalised = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"), intervention_penalty=kappa)
+    plain.reset(seed=900_003)
+    penalised.reset(seed=900_003)
+    base = plain.unwrapped
+    scales = []
+    for tick in range(60):
+        if tick % 2:
+            action = np.zeros(15, dtype=np.float32)  # safe: no penalty
+        else:  # full speed at the nearest obstacle: the filter acts, more and more
+            gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+            action = np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
+        _, reward, terminated, truncated, info = plain.step(action)
+        _, penalised_reward, _, _, penalised_info = penalised.step(action)
+        scale = info["safety_filter_scale"]
+        assert penalised_info["safety_filter_scale"] == scale  # the penalty changes the reward, not the motion
+        assert penalised_reward == pytest.approx(reward - kappa * (1.0 - scale), abs=1e-12)
+        if scale == 1.0:
+            assert penalised_reward == reward
+        scales.append(scale)
+        if terminated or truncated:
+            break
+    assert min(scales) < 0.5, "the filter barely acted: the check above was weak"
+    plain.close()
+    penalised.close()
+
+
+def test_the_penalty_is_refused_where_a_penalised_episode_could_rank_below_a_crash() -> None:
+    from gym_newtonpf.reach_env import ReachEnv
+    from gym_newtonpf.reward import PROGRESS_BOUND, RewardParams
+    from gym_newtonpf.safety_filter import penalty_slack
+
+    # The slack is the smaller of the two inequalities' room (dense) and 1 (sparse).
+    assert penalty_slack(RewardParams()) == pytest.approx(5.0 - 2.0 * (PROGRESS_BOUND + 0.1))
+    assert penalty_slack(RewardParams(success_bonus=0.5)) == pytest.approx(0.5 - 0.2)
+    assert penalty_slack(RewardParams(reward_type="sparse")) == 1.0
+    env = gym.make("NewtonPF/PlanarReach-v1")  # horizon 300: the bound is 0.8 / 300
+    with pytest.raises(ValueError, match=r"intervention_penalty must be < 0.8 / 300 steps = 0.002667 .*got 0.003"):
+        SafetyFilter(env, intervention_penalty=0.003)
+    with pytest.raises(ValueError, match=r"intervention_penalty must be < 1 / 300 steps .*got 0.004"):
+        SafetyFilter(gym.make("NewtonPF/PlanarReachSparse-v1"), intervention_penalty=0.004)
+    with pytest.raises(ValueError, match=r"intervention_penalty must be >= 0, got -0\.001"):
+        SafetyFilter(env, intervention_penalty=-0.001)
+    with pytest.raises(ValueError, match="needs an env with a horizon"):
+        SafetyFilter(ReachEnv(difficulty="easy"), intervention_penalty=0.001)
+    assert SafetyFilter(env, intervention_penalty=0.0026).intervention_penalty == 0.0026
+    env.close()
