@@ -557,25 +557,30 @@ def train_any(
     """
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
+    if algo in ("waypoint", "bc", "dagger"):
+        # The options that only the SB3 runs take, named as the command line names them.
+        given = {
+            "--n-envs": n_envs is not None,
+            "--safety-filter": safety_filter,
+            "--eval-freq": eval_freq is not None,
+            "--init": init is not None,
+            "--reverse-starts": bool(reverse_starts),
+            "--filter-penalty": bool(filter_penalty),
+            "--steps": algo == "waypoint" and steps is not None,
+        }
+        refused = [name for name, set_ in given.items() if set_]
+        if refused:
+            why = "reads n_scenes from its config" if algo == "waypoint" else "validates every round"
+            named = refused[0] if len(refused) == 1 else f"{', '.join(refused[:-1])} and {refused[-1]}"
+            verb = "is" if len(refused) == 1 else "are"
+            raise ValueError(f"{named} {verb} for RL; {algo} {why}")
     if algo == "waypoint":
         from agents.waypoints import train_waypoints
 
-        rl_only = (n_envs, eval_freq, steps, init)
-        if safety_filter or reverse_starts or filter_penalty or any(option is not None for option in rl_only):
-            raise ValueError(
-                "--n-envs, --safety-filter, --eval-freq, --steps, --init, --reverse-starts and --filter-penalty are for RL; "
-                "waypoint reads n_scenes from its config"
-            )
         return train_waypoints(env_id, seed, out, config, eval_episodes, progress)
     if algo in ("bc", "dagger"):
         from agents.imitation import ImitationSpec, train_imitation
 
-        rl_options = (safety_filter, reverse_starts, filter_penalty, n_envs is not None, eval_freq is not None, init is not None)
-        if any(rl_options):
-            raise ValueError(
-                "--n-envs, --safety-filter, --eval-freq, --init, --reverse-starts and --filter-penalty are for RL; "
-                f"{algo} validates every round"
-            )
         return train_imitation(ImitationSpec(algo, env_id, seed, out, steps, config, eval_episodes, torch_threads), progress)
     spec = RunSpec(
         algo,

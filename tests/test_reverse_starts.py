@@ -147,7 +147,7 @@ def test_training_applies_it_to_the_training_envs_only_and_records_it(tmp_path: 
         train(RunSpec("ppo", ENV_ID, 0, out, config=config, steps=128, n_envs=2, eval_freq=128, eval_episodes=2), progress=False)
     with pytest.raises(ValueError, match=r"reverse_starts must be a share in \[0, 1\], got 2"):
         RunSpec("ppo", ENV_ID, 0, out, reverse_starts=2)
-    with pytest.raises(ValueError, match="--reverse-starts and --filter-penalty are for RL"):
+    with pytest.raises(ValueError, match="--reverse-starts is for RL; bc validates every round"):
         train_any("bc", ENV_ID, 0, tmp_path / "bc", reverse_starts=0.5)
 
 
@@ -178,5 +178,5 @@ def test_the_filter_penalty_goes_to_the_training_envs_only_and_is_recorded(
         RunSpec("ppo", ENV_ID, 0, out, filter_penalty=0.002)
     with pytest.raises(ValueError, match=r"filter_penalty must be >= 0, got -1"):
         RunSpec("ppo", ENV_ID, 0, out, safety_filter=True, filter_penalty=-1)
-    with pytest.raises(ValueError, match="--filter-penalty are for RL"):
+    with pytest.raises(ValueError, match="--filter-penalty is for RL; dagger validates every round"):
         train_any("dagger", ENV_ID, 0, tmp_path / "dagger", filter_penalty=0.002)

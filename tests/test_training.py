@@ -14,7 +14,7 @@ import yaml
 from agents.cli import main
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
-from agents.training import INIT_RUNS, SB3_RUNS, RunSpec, resolve_run, train
+from agents.training import INIT_RUNS, SB3_RUNS, RunSpec, resolve_run, train, train_any
 from agents.zoo_config import CONFIG_DIR, read_entry, resolve
 from conftest import kill_when_checkpointed
 from gym_newtonpf import ENV_IDS
@@ -254,3 +254,11 @@ def test_smoke_ppo_from_dagger_starts_from_the_imitation_weights(tmp_path: Path)
     other.write_text(yaml.safe_dump({env_id: {**TINY["ppo"], "policy_kwargs": "dict(net_arch=[16])"}}))
     with pytest.raises(ValueError, match="has another network than the config's policy_kwargs build"):
         train(RunSpec("ppo_from_dagger", env_id, 0, tmp_path / "y", config=other, init=init, eval_freq=128), progress=False)
+
+
+def test_imitation_and_waypoints_refuse_the_rl_options_by_name(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"^--safety-filter and --steps are for RL; waypoint reads n_scenes from its config$"):
+        train_any("waypoint", "NewtonPF/PlanarReach-v1", 0, tmp_path / "w", steps=10, safety_filter=True)
+    with pytest.raises(ValueError, match=r"^--n-envs and --eval-freq are for RL; bc validates every round$"):
+        train_any("bc", "NewtonPF/PlanarReach-v1", 0, tmp_path / "b", n_envs=2, eval_freq=10)
+    assert not (tmp_path / "w").exists() and not (tmp_path / "b").exists()  # refused before anything was written
