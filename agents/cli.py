@@ -320,7 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         metavar="K",
-        help="RL, with --safety-filter: take K (1 - s) from each training step's reward, s the filter's scale (default: 0)",
+        help="RL, with --safety-filter: take K (1 - s) from each training step's reward, s the filter's scale; "
+        "K < 0.8/300 on the dense reward, 1/300 on the sparse one (default: 0)",
     )
     training.add_argument(
         "--torch-threads", type=int, default=1, help="threads torch may use (default: 1; more oversubscribe a shared machine)"

@@ -21,8 +21,8 @@ is whole. Rerunning the same command on the same ``OUT`` loads the checkpoint
 the same total, so an interruption costs at most the steps since the last
 checkpoint. A resumed run is not bit-identical to an uninterrupted one: its
 environments restart their episodes. A command whose algorithm, env, seed,
-steps, environments, safety filter or hyperparameters differ from ``config.json``
-is refused rather than mixed in.
+steps, environments, safety filter, hyperparameters, reverse starts or filter
+penalty differ from ``config.json`` is refused rather than mixed in.
 
 **Threads.** torch runs on ``torch_threads`` threads (1 by default). Its own
 default, a thread per core, oversubscribes a 2-core machine as soon as a second
@@ -465,10 +465,24 @@ class Run:
             model.load_replay_buffer(buffer)
         return model
 
+    def _check_filter_penalty(self) -> None:
+        # The penalty's bound depends on the env's horizon and reward, known only once an env is made; made here,
+        # before the folder is written, so that a refused penalty leaves nothing behind that a rerun would compare.
+        spec, hyper = self.spec, self.hyper
+        try:
+            probe = make_training_env(
+                spec.env_id, hyper.env_kwargs, hyper.env_wrapper, spec.safety_filter, filter_penalty=spec.filter_penalty
+            )
+        except ValueError as error:
+            raise ValueError(f"--filter-penalty {spec.filter_penalty}: {error}") from error
+        probe.close()
+
     def train(self, progress: bool = True) -> dict[str, Any]:
         import torch
 
         torch.set_num_threads(self.spec.torch_threads)
+        if self.spec.filter_penalty:
+            self._check_filter_penalty()
         open_run_folder(self.out, self.document, COMPARED_KEYS)
         state = self._load_state()
         if state is not None:

@@ -38,6 +38,7 @@ not a measure: evaluations use :math:`\kappa = 0`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -119,8 +120,9 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
             slack = penalty_slack(env.unwrapped.reward_params)
             if not self.intervention_penalty * horizon < slack:
                 raise ValueError(
-                    f"intervention_penalty must be < {slack:.4g} / {horizon} steps = {slack / horizon:.4g} "
-                    f"(beyond it a penalised episode could rank below a crash), got {self.intervention_penalty}"
+                    f"intervention_penalty must be < {slack:.6g} / {horizon} steps = {slack / horizon:.6g} (beyond it a "
+                    "penalised episode could rank below a crash, or a success below a failure), "
+                    f"got {self.intervention_penalty}"
                 )
 
     def filter(self, action: NDArray[np.float32]) -> tuple[NDArray[np.float32], float]:
@@ -137,6 +139,23 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         observation, info = self.env.reset(seed=seed, options=options)
         info["safety_filter_scale"] = 1.0  # nothing filtered yet; the key is in every info
         return observation, info
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        """The env's :meth:`~gym_newtonpf.ReachEnv.compute_reward` less the penalty of each transition's filter scale.
+
+        SB3's ``HerReplayBuffer`` recomputes relabelled rewards through this method, which it finds before the
+        env's; the penalty belongs to the transition's action, not to its goal, so it stays under relabelling.
+        """
+        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        reward = base.compute_reward(achieved_goal, desired_goal, info)
+        if self.intervention_penalty == 0.0:
+            return reward
+        infos = [info] if isinstance(info, Mapping) else list(info)
+        if any("safety_filter_scale" not in item for item in infos):
+            raise ValueError("compute_reward with an intervention penalty needs each step's info['safety_filter_scale']")
+        scales = np.array([item["safety_filter_scale"] for item in infos], dtype=np.float64)
+        penalties = self.intervention_penalty * (1.0 - scales)
+        return reward - penalties[0] if isinstance(reward, float) else reward - penalties
 
     def step(self, action: NDArray[np.float32]) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         filtered, scale = self.filter(action)

@@ -169,8 +169,8 @@ def test_the_filter_penalty_goes_to_the_training_envs_only_and_is_recorded(
     out = tmp_path / "run"
     options = {"config": config, "steps": 128, "n_envs": 2, "eval_freq": 128, "eval_episodes": 2, "safety_filter": True}
     train(RunSpec("ppo", ENV_ID, 0, out, filter_penalty=0.002, **options), progress=False)
-    # The two training envs pay it; the validation env, made last, does not.
-    assert [env.intervention_penalty for env in made] == [0.002, 0.002, 0.0]
+    # The probe that checks its bound and the two training envs pay it; the validation env, made last, does not.
+    assert [env.intervention_penalty for env in made] == [0.002, 0.002, 0.002, 0.0]
     assert json.loads((out / "config.json").read_text())["filter_penalty"] == 0.002
     with pytest.raises(ValueError, match="holds a run with other filter_penalty"):
         train(RunSpec("ppo", ENV_ID, 0, out, **options), progress=False)
@@ -180,3 +180,23 @@ def test_the_filter_penalty_goes_to_the_training_envs_only_and_is_recorded(
         RunSpec("ppo", ENV_ID, 0, out, safety_filter=True, filter_penalty=-1)
     with pytest.raises(ValueError, match="--filter-penalty is for RL; dagger validates every round"):
         train_any("dagger", ENV_ID, 0, tmp_path / "dagger", filter_penalty=0.002)
+
+
+def test_a_refused_filter_penalty_leaves_no_run_behind_and_the_command_line_passes_it_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from agents.cli import main
+    from agents.evaluation import wrap_env
+
+    out = tmp_path / "run"
+    spec = RunSpec("ppo", ENV_ID, 0, out, config=tiny_config(tmp_path, "ppo", ENV_ID), safety_filter=True, filter_penalty=0.003)
+    with pytest.raises(ValueError, match=r"^--filter-penalty 0\.003: intervention_penalty must be < 0\.8 / 300 steps"):
+        train(spec, progress=False)
+    assert not out.exists()  # so the corrected command starts afresh rather than being refused
+    with pytest.raises(ValueError, match=r"intervention_penalty 0\.002 needs the safety filter"):
+        wrap_env(gym.make(ENV_ID), None, False, 0.002)
+    given: dict[str, Any] = {}
+    monkeypatch.setattr(agents.training, "train_any", lambda *args, **kwargs: given.update(kwargs) or {})
+    argv = ["train", "--algo", "ppo", "--env", ENV_ID, "--out", str(out), "--safety-filter", "--filter-penalty", "0.002"]
+    assert main(argv) == 0
+    assert given["filter_penalty"] == 0.002 and given["safety_filter"] is True

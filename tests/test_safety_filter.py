@@ -161,16 +161,43 @@ def test_the_penalty_is_refused_where_a_penalised_episode_could_rank_below_a_cra
 
     # The slack is the smaller of the two inequalities' room (dense) and 1 (sparse).
     assert penalty_slack(RewardParams()) == pytest.approx(5.0 - 2.0 * (PROGRESS_BOUND + 0.1))
-    assert penalty_slack(RewardParams(success_bonus=0.5)) == pytest.approx(0.5 - 0.2)
+    assert penalty_slack(RewardParams(success_bonus=0.5)) == pytest.approx(0.5 - 0.2)  # the success limit binds
+    assert penalty_slack(RewardParams(collision_penalty=4.5)) == pytest.approx(4.5 - 4.2)  # the crash limit binds
     assert penalty_slack(RewardParams(reward_type="sparse")) == 1.0
     env = gym.make("NewtonPF/PlanarReach-v1")  # horizon 300: the bound is 0.8 / 300
-    with pytest.raises(ValueError, match=r"intervention_penalty must be < 0.8 / 300 steps = 0.002667 .*got 0.003"):
+    with pytest.raises(ValueError, match=r"intervention_penalty must be < 0\.8 / 300 steps = 0\.00266667 .*got 0\.003"):
         SafetyFilter(env, intervention_penalty=0.003)
-    with pytest.raises(ValueError, match=r"intervention_penalty must be < 1 / 300 steps .*got 0.004"):
+    with pytest.raises(ValueError, match=r"intervention_penalty must be < 1 / 300 steps .*got 0\.004"):
         SafetyFilter(gym.make("NewtonPF/PlanarReachSparse-v1"), intervention_penalty=0.004)
     with pytest.raises(ValueError, match=r"intervention_penalty must be >= 0, got -0\.001"):
         SafetyFilter(env, intervention_penalty=-0.001)
     with pytest.raises(ValueError, match="needs an env with a horizon"):
         SafetyFilter(ReachEnv(difficulty="easy"), intervention_penalty=0.001)
     assert SafetyFilter(env, intervention_penalty=0.0026).intervention_penalty == 0.0026
+    env.close()
+
+
+def test_her_relabelling_pays_the_penalty_as_the_step_did() -> None:
+    from controllers.damper import compute_gap_rows
+
+    env = SafetyFilter(gym.make("NewtonPF/PlanarReachSparse-v1"), intervention_penalty=0.003)
+    env.reset(seed=900_003)
+    base = env.unwrapped
+    rewards, infos, goals = [], [], []
+    for _ in range(30):
+        gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+        observation, reward, terminated, truncated, info = env.step(np.sign(rows[int(np.argmin(gaps))]).astype(np.float32))
+        rewards.append(reward)
+        infos.append(info)
+        goals.append(observation["achieved_goal"])
+        if terminated or truncated:
+            break
+    assert min(info["safety_filter_scale"] for info in infos) < 0.5  # the filter acted: the penalty is not 0
+    desired = np.tile(base.scene.goal, (len(infos), 1))
+    # Found first through the wrappers, as SB3's HerReplayBuffer finds it, one transition or a batch.
+    compute_reward = env.get_wrapper_attr("compute_reward")
+    assert [compute_reward(g, d, i) for g, d, i in zip(goals, desired, infos, strict=True)] == rewards
+    np.testing.assert_array_equal(compute_reward(np.array(goals), desired, np.array(infos)), rewards)
+    with pytest.raises(ValueError, match=r"needs each step's info\['safety_filter_scale'\]"):
+        compute_reward(goals[0], desired[0], {key: value for key, value in infos[0].items() if key != "safety_filter_scale"})
     env.close()
