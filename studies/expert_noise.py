@@ -1,4 +1,4 @@
-"""How large an action error does the expert itself survive? (README, imitation).
+r"""How large an action error does the expert itself survive? (README, imitation).
 
     .venv/bin/python studies/expert_noise.py --episodes 200 --json results/expert_noise.json \
         --plot docs/images/expert_noise.png --mark 0.30
@@ -15,14 +15,26 @@ gaps, and collides less than noise of its size; one that errs the same way
 tick after tick can collide more). ``--mark`` draws vertical lines at given
 errors (e.g. the held-out RMS of ``studies/imitation_fit.py``) on the plot.
 
+``--repulsion GAIN RHO1`` (repeatable) gives the expert other obstacle
+repulsion: the gain :math:`k` and influence radius :math:`\rho_1` [m] of
+:class:`~controllers.potentials.params.RepulsionParams`, on the env's forbidden
+zone :math:`\rho_0` and attraction. Without it the expert has its margin gains
+(:math:`k = 10^{-3}`, :math:`\rho_1 = 0.1` m). It asks whether an expert that
+keeps a wider berth survives a larger error::
+
+    .venv/bin/python studies/expert_noise.py --episodes 200 --sigmas 0 0.1 0.2 0.3 \
+        --repulsion 1e-3 0.1 --repulsion 1e-2 0.15 --repulsion 3e-2 0.2 --repulsion 1e-1 0.3 \
+        --json results/expert_noise_gains.json --plot docs/images/expert_noise_gains.png
+
 A study, not a test: it reads no test scene, and its figures depend on the
 episode count. 200 episodes per sigma on medium took about 8 s per sigma on the
-2-core CI machine.
+2-core CI machine, after a first minute of compilation.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -34,7 +46,8 @@ import gym_newtonpf  # noqa: F401  (registers the envs)
 from agents.evaluation import run_episode
 from agents.seeds import VALIDATION_SEED
 from agents.statistics import wilson_interval
-from gym_newtonpf.expert import ControllerPolicy
+from controllers.potentials.params import PotentialParams, RepulsionParams
+from gym_newtonpf.expert import ControllerPolicy, expert_potential_params
 
 DEFAULT_SIGMAS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4)
 
@@ -59,10 +72,29 @@ class NoisyExpert:
         return noisy.astype(np.float32), state
 
 
-def noisy_episodes(env_id: str, sigma: float, episodes: int, first_seed: int) -> dict[str, Any]:
-    """The expert's figures over ``episodes`` scenes with action noise ``sigma`` (noise seeded by scene and sigma)."""
+def expert_gains(env: Any, repulsion: tuple[float, float] | None) -> PotentialParams:
+    """The expert's potential: its margin gains, or the obstacle repulsion ``(gain, rho1)`` on the env's ``rho0``.
+
+    Raises:
+        ValueError: If the gain is not positive or ``rho1`` is not beyond the env's ``rho0`` (names the value).
+    """
+    env_params = env.unwrapped.potential_params
+    if repulsion is None:
+        return expert_potential_params("margin", env_params)
+    gain, rho1 = repulsion
+    return dataclasses.replace(env_params, obstacles=RepulsionParams(gain, env_params.obstacles.rho0, rho1))
+
+
+def noisy_episodes(
+    env_id: str, sigma: float, episodes: int, first_seed: int, repulsion: tuple[float, float] | None = None
+) -> dict[str, Any]:
+    """The expert's figures over ``episodes`` scenes with action noise ``sigma`` (noise seeded by scene and sigma).
+
+    ``repulsion``: the expert's obstacle ``(gain, rho1)`` [-, m]; ``None``, its margin gains.
+    """
     env = gym.make(env_id)
-    policy = NoisyExpert(ControllerPolicy(env, "newton", lookahead=0), sigma)
+    gains = expert_gains(env, repulsion)
+    policy = NoisyExpert(ControllerPolicy(env, "newton", lookahead=0, gains=gains), sigma)
     records = []
     for seed in range(first_seed, first_seed + episodes):
         policy.seed_episode(seed)
@@ -72,6 +104,8 @@ def noisy_episodes(env_id: str, sigma: float, episodes: int, first_seed: int) ->
     clearances = [r.min_clearance for r in records]
     return {
         "sigma": sigma,
+        "repulsion_gain": gains.obstacles.gain,
+        "rho1": gains.obstacles.rho1,
         "episodes": episodes,
         "success_rate": successes / episodes,
         "success_ci95": wilson_interval(successes, episodes),
@@ -113,6 +147,39 @@ def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path
     plt.close(figure)
 
 
+def plot_gains(rows: list[dict[str, Any]], env_id: str, path: Path) -> None:
+    """Success (left) and collision rates (right) against sigma, one line per repulsion setting."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    settings = list(dict.fromkeys((row["repulsion_gain"], row["rho1"]) for row in rows))
+    figure, axes = plt.subplots(1, 2, figsize=(9.0, 3.8), sharey=True)
+    for (gain, rho1), colour in zip(settings, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False):
+        group = [row for row in rows if (row["repulsion_gain"], row["rho1"]) == (gain, rho1)]
+        sigmas = [row["sigma"] for row in group]
+        for panel, key in zip(axes, ("success", "collision"), strict=True):
+            panel.plot(
+                sigmas, [100 * row[f"{key}_rate"] for row in group], "o-", color=colour, label=f"k = {gain:g}, rho1 = {rho1:g} m"
+            )
+    axes[1].axhline(2, color="tab:red", linestyle=":", linewidth=1)
+    for panel, title in zip(axes, ("success", "collisions"), strict=True):
+        panel.set_title(title, fontsize=9)
+        panel.set_xlabel("sigma of the noise on every joint's action")
+        panel.set_ylim(0, 100)
+    axes[0].set_ylabel("% of episodes")
+    axes[0].legend(fontsize=8)
+    figure.suptitle(
+        f"Reactive expert under action noise, by obstacle repulsion: {env_id}, {rows[0]['episodes']} validation scenes",
+        fontsize=9,
+    )
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="NewtonPF/PlanarReach-v1", help="a registered id (default: medium)")
@@ -121,24 +188,40 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write the figures here")
     parser.add_argument("--plot", type=Path, help="write a PNG of the figures here")
     parser.add_argument("--mark", type=float, action="append", default=[], help="an error to mark on the plot")
+    parser.add_argument(
+        "--repulsion",
+        type=float,
+        nargs=2,
+        action="append",
+        metavar=("GAIN", "RHO1"),
+        help="the expert's obstacle repulsion gain and influence radius [m] (repeatable; default: its margin gains)",
+    )
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     if any(not 0.0 <= sigma <= 2.0 for sigma in args.sigmas):
         parser.error(f"every sigma must lie in [0, 2] (the action range is [-1, 1]), got {args.sigmas}")
     rows = []
-    for sigma in sorted(args.sigmas):
-        row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED)
+    settings: list[tuple[float, float] | None] = [tuple(r) for r in args.repulsion] if args.repulsion else [None]
+    for repulsion, sigma in ((r, sigma) for r in settings for sigma in sorted(args.sigmas)):
+        try:
+            row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED, repulsion)
+        except ValueError as error:
+            parser.error(f"--repulsion {repulsion}: {error}")
         rows.append(row)
         print(
-            f"sigma {sigma:.2f}: success {100 * row['success_rate']:5.1f} %, collisions {100 * row['collision_rate']:5.1f} %, "
+            f"k {row['repulsion_gain']:g}, rho1 {row['rho1']:g} m, sigma {sigma:.2f}: "
+            f"success {100 * row['success_rate']:5.1f} %, collisions {100 * row['collision_rate']:5.1f} %, "
             f"p10 closest approach {1000 * row['min_clearance_p10']:6.1f} mm",
             flush=True,
         )
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"env": args.env, "expert": "newton, reactive, margin gains", "rows": rows}, indent=2))
-    if args.plot is not None:
+        expert = "newton, reactive, " + ("margin gains" if args.repulsion is None else "obstacle repulsion per row")
+        args.json.write_text(json.dumps({"env": args.env, "expert": expert, "rows": rows}, indent=2))
+    if args.plot is not None and len(settings) > 1:
+        plot_gains(rows, args.env, args.plot)
+    elif args.plot is not None:
         plot(rows, args.mark, args.env, args.plot)
 
 
