@@ -99,6 +99,11 @@ def infer_algorithm(path: Path) -> str:
 def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
     """The SB3 model named by ``spec`` (``PATH`` or ``ALGO:PATH``) and its algorithm's name.
 
+    It sets torch to one thread for the whole process. A forward pass of batch 1 gains nothing from more, and
+    torch's default, a thread per core, slows every decision once a second such process shares the cores: two
+    evaluations side by side on the 2-core CI machine took a median of 11 ms per action each, and 0.3 ms on one
+    thread, with the same actions.
+
     Args:
         spec: A model zip, optionally prefixed by its algorithm, or ``pretrained:NAME``.
         env: Passed to SB3's ``load`` (it checks the spaces); ``None`` to skip.
@@ -106,8 +111,11 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
     Raises:
         ValueError: If the file is missing, not an SB3 zip, or of another algorithm.
     """
+    import torch
+
     algorithm, path = resolve_agent(spec)
     algorithm = algorithm or read_agent_card(spec).get("algorithm") or infer_algorithm(path)
+    torch.set_num_threads(1)
     if algorithm == "waypoint":
         from agents.waypoints import load_waypoint_policy
 

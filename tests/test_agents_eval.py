@@ -48,6 +48,18 @@ def test_the_algorithm_is_read_from_the_zip(tiny_agents: dict[str, Path], tmp_pa
         load_agent(str(tmp_path / "missing.zip"))
 
 
+def test_loading_an_agent_leaves_torch_one_thread(tiny_agents: dict[str, Path]) -> None:
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        load_agent(str(tiny_agents["ppo"]))
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_eval_scores_an_agent_as_sb3_does_on_the_same_seeds(tiny_agents: dict[str, Path]) -> None:
     summary = evaluate(ENV_ID, "agent", episodes=2, seed=5, progress=False, agent=str(tiny_agents["ppo"]))
     assert summary["controller"] == f"agent:{tiny_agents['ppo']}" and summary["algorithm"] == "ppo"
