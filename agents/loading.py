@@ -111,10 +111,10 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
     Raises:
         ValueError: If the file is missing, not an SB3 zip, or of another algorithm.
     """
-    import torch
-
     algorithm, path = resolve_agent(spec)
     algorithm = algorithm or read_agent_card(spec).get("algorithm") or infer_algorithm(path)
+    import torch
+
     torch.set_num_threads(1)
     if algorithm == "waypoint":
         from agents.waypoints import load_waypoint_policy

@@ -75,8 +75,13 @@ class NoisyExpert:
 def expert_gains(env: Any, repulsion: tuple[float, float] | None) -> PotentialParams:
     """The expert's potential: its margin gains, or the obstacle repulsion ``(gain, rho1)`` on the env's ``rho0``.
 
+    Args:
+        env: The env, for its potential (attraction and forbidden zone).
+        repulsion: The expert's obstacle gain and influence radius [-, m]; ``None`` for its margin gains.
+
     Raises:
-        ValueError: If the gain is not positive or ``rho1`` is not beyond the env's ``rho0`` (names the value).
+        ValueError: If the gain is not positive and finite, ``rho1`` is not beyond the env's ``rho0``, or (margin
+            gains) the env's ``rho0`` is not below their ``rho1``; the message names the value.
     """
     env_params = env.unwrapped.potential_params
     if repulsion is None:
@@ -90,7 +95,12 @@ def noisy_episodes(
 ) -> dict[str, Any]:
     """The expert's figures over ``episodes`` scenes with action noise ``sigma`` (noise seeded by scene and sigma).
 
-    ``repulsion``: the expert's obstacle ``(gain, rho1)`` [-, m]; ``None``, its margin gains.
+    Args:
+        env_id: A registered id.
+        sigma: The noise's standard deviation on every joint's action, in action units.
+        episodes: Scenes, seeded from ``first_seed`` on.
+        first_seed: The first scene's seed.
+        repulsion: The expert's obstacle ``(gain, rho1)`` [-, m]; ``None`` for its margin gains.
     """
     env = gym.make(env_id)
     gains = expert_gains(env, repulsion)
@@ -156,7 +166,8 @@ def plot_gains(rows: list[dict[str, Any]], env_id: str, path: Path) -> None:
 
     settings = list(dict.fromkeys((row["repulsion_gain"], row["rho1"]) for row in rows))
     figure, axes = plt.subplots(1, 2, figsize=(9.0, 3.8), sharey=True)
-    for (gain, rho1), colour in zip(settings, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False):
+    for index, (gain, rho1) in enumerate(settings):
+        colour = f"C{index % 10}"
         group = [row for row in rows if (row["repulsion_gain"], row["rho1"]) == (gain, rho1)]
         sigmas = [row["sigma"] for row in group]
         for panel, key in zip(axes, ("success", "collision"), strict=True):
@@ -164,6 +175,7 @@ def plot_gains(rows: list[dict[str, Any]], env_id: str, path: Path) -> None:
                 sigmas, [100 * row[f"{key}_rate"] for row in group], "o-", color=colour, label=f"k = {gain:g}, rho1 = {rho1:g} m"
             )
     axes[1].axhline(2, color="tab:red", linestyle=":", linewidth=1)
+    axes[1].text(rows[0]["sigma"], 4, "2 %", color="tab:red", fontsize=8)
     for panel, title in zip(axes, ("success", "collisions"), strict=True):
         panel.set_title(title, fontsize=9)
         panel.set_xlabel("sigma of the noise on every joint's action")
@@ -201,13 +213,22 @@ def main() -> None:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     if any(not 0.0 <= sigma <= 2.0 for sigma in args.sigmas):
         parser.error(f"every sigma must lie in [0, 2] (the action range is [-1, 1]), got {args.sigmas}")
+    settings: list[tuple[float, float] | None] = (
+        list(dict.fromkeys((gain, rho1) for gain, rho1 in args.repulsion)) if args.repulsion else [None]
+    )
+    if len(settings) > 1 and args.mark:
+        parser.error("--mark draws on the single-setting plot; give one --repulsion at most with it")
+    probe = gym.make(args.env)
+    for setting in settings:
+        if setting is not None:
+            try:
+                expert_gains(probe, setting)
+            except ValueError as error:
+                parser.error(f"--repulsion {setting[0]:g} {setting[1]:g}: {error}")
+    probe.close()
     rows = []
-    settings: list[tuple[float, float] | None] = [tuple(r) for r in args.repulsion] if args.repulsion else [None]
     for repulsion, sigma in ((r, sigma) for r in settings for sigma in sorted(args.sigmas)):
-        try:
-            row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED, repulsion)
-        except ValueError as error:
-            parser.error(f"--repulsion {repulsion}: {error}")
+        row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED, repulsion)
         rows.append(row)
         print(
             f"k {row['repulsion_gain']:g}, rho1 {row['rho1']:g} m, sigma {sigma:.2f}: "
