@@ -213,19 +213,19 @@ def main() -> None:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     if any(not 0.0 <= sigma <= 2.0 for sigma in args.sigmas):
         parser.error(f"every sigma must lie in [0, 2] (the action range is [-1, 1]), got {args.sigmas}")
-    settings: list[tuple[float, float] | None] = (
-        list(dict.fromkeys((gain, rho1) for gain, rho1 in args.repulsion)) if args.repulsion else [None]
-    )
-    if len(settings) > 1 and args.mark:
+    repulsions = list(dict.fromkeys((gain, rho1) for gain, rho1 in args.repulsion or []))
+    if len(repulsions) > 1 and args.mark:
         parser.error("--mark draws on the single-setting plot; give one --repulsion at most with it")
-    probe = gym.make(args.env)
-    for setting in settings:
-        if setting is not None:
+    if repulsions:
+        # Every setting is checked before the first episode, so that a bad one does not end a run half done.
+        probe = gym.make(args.env)
+        for gain, rho1 in repulsions:
             try:
-                expert_gains(probe, setting)
+                expert_gains(probe, (gain, rho1))
             except ValueError as error:
-                parser.error(f"--repulsion {setting[0]:g} {setting[1]:g}: {error}")
-    probe.close()
+                parser.error(f"--repulsion {gain:g} {rho1:g}: {error}")
+        probe.close()
+    settings: list[tuple[float, float] | None] = list(repulsions) or [None]
     rows = []
     for repulsion, sigma in ((r, sigma) for r in settings for sigma in sorted(args.sigmas)):
         row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED, repulsion)
