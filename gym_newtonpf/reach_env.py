@@ -338,9 +338,9 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             scene = scene.with_start(options["start"])
         self._check_scene(scene)
         self._load_scene(scene)
-        evaluation = self.field.evaluate(scene.start, with_gradient=False)  # type: ignore[union-attr]
-        if evaluation.violation is not None:
-            raise ValueError(f"the start configuration is inside a forbidden zone: {evaluation.violation.describe()}")
+        problem = self._zone_problem(scene.start)
+        if problem is not None:
+            raise ValueError(problem)
         self._sim.reset_joint_angles(scene.start)
         self._q = self._sim.get_joint_angles()
         self._last_step = np.zeros(self.chain.n_joints)
@@ -428,15 +428,46 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
                 f"{SCENE_ATTEMPTS} draws; use more links (default 15 of 0.2 m) or fewer obstacles (n_obstacles)"
             ) from error
 
-    def _check_scene(self, scene: Scene) -> None:
+    def start_problem(self, start: NDArray[np.float64]) -> str | None:
+        """Why ``start`` cannot begin an episode in the loaded scene, or ``None`` if it can.
+
+        The checks ``reset`` makes of a start (``options["start"]``), without raising: a wrapper that proposes its own
+        starts (:class:`~gym_newtonpf.reverse_starts.ReverseStarts`) asks before it resets.
+
+        Args:
+            start: A configuration, shape ``(n_joints,)`` [rad].
+
+        Returns:
+            The message ``reset`` would raise (a wrong shape, an angle outside its joint's limits, a link inside a
+            forbidden zone of the loaded scene's obstacles), or ``None``.
+        """
+        self._check_open()
+        if self.field is None:
+            raise RuntimeError("no scene is loaded: call reset() first")
+        start = np.asarray(start, dtype=np.float64)
+        return self._limits_problem(start) or self._zone_problem(start)
+
+    def _limits_problem(self, start: NDArray[np.float64]) -> str | None:
         n = self.chain.n_joints
-        if scene.start.shape != (n,):
-            raise ValueError(f"the start must have shape ({n},), got {scene.start.shape}")
+        if start.shape != (n,):
+            return f"the start must have shape ({n},), got {start.shape}"
         low, high = self.chain.joint_limits[:, 0], self.chain.joint_limits[:, 1]
-        outside = (scene.start < low) | (scene.start > high)
+        outside = (start < low) | (start > high)
         if outside.any():
             j = int(np.argmax(outside))
-            raise ValueError(f"start[{j}] = {scene.start[j]:g} rad is outside joint {j}'s limits [{low[j]:g}, {high[j]:g}] rad")
+            return f"start[{j}] = {start[j]:g} rad is outside joint {j}'s limits [{low[j]:g}, {high[j]:g}] rad"
+        return None
+
+    def _zone_problem(self, start: NDArray[np.float64]) -> str | None:
+        evaluation = self.field.evaluate(start, with_gradient=False)  # type: ignore[union-attr]
+        if evaluation.violation is not None:
+            return f"the start configuration is inside a forbidden zone: {evaluation.violation.describe()}"
+        return None
+
+    def _check_scene(self, scene: Scene) -> None:
+        problem = self._limits_problem(scene.start)
+        if problem is not None:
+            raise ValueError(problem)
         if self.obstacle_slots and len(scene.obstacles) > self.obstacle_slots:
             raise ValueError(
                 f"obstacle_slots must be at least the scene's {len(scene.obstacles)} obstacles (or 0), got {self.obstacle_slots}"

@@ -78,15 +78,13 @@ class ReverseStarts(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
             return observation, info  # a caller's own scene or start is left as it is
         base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
         scene = base.scene
-        assert scene is not None and base.field is not None
+        assert scene is not None
         at_goal = goal_configuration(self._rng, base.chain, scene, base.potential_params)
         if at_goal is None:
             return observation, info
         fraction = float(self._rng.uniform())
         start = scene.start + fraction * (at_goal - scene.start)
-        limits = base.chain.joint_limits
-        inside = bool(((start >= limits[:, 0]) & (start <= limits[:, 1])).all())
-        if not inside or base.field.evaluate(start, with_gradient=False).violation is not None:
+        if base.start_problem(start) is not None:
             return observation, info
         observation, info = self.env.reset(options={"scene": scene, "start": start})
         info["start_fraction"] = fraction

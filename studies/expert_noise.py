@@ -126,8 +126,12 @@ def noisy_episodes(
     }
 
 
-def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path) -> None:
-    """Success and collision rates against sigma, with their 95 % intervals and the ``marks``."""
+def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path, name_gains: bool = False) -> None:
+    """Success and collision rates against sigma, with their 95 % intervals and the ``marks``.
+
+    ``name_gains`` puts the expert's repulsion gain and influence radius in the title (for a ``--repulsion`` run;
+    without one the expert has its margin gains, as the README's plot says).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -148,7 +152,8 @@ def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path
     axes.text(sigmas[0], 4, "2 %", color="tab:red", fontsize=8)
     axes.set_xlabel("sigma of the Gaussian noise on every joint's action (action units)")
     axes.set_ylabel("% of episodes")
-    axes.set_title(f"Reactive expert under action noise\n{env_id}, {rows[0]['episodes']} validation scenes", fontsize=9)
+    gains = f", k = {rows[0]['repulsion_gain']:g}, rho1 = {rows[0]['rho1']:g} m" if name_gains else ""
+    axes.set_title(f"Reactive expert under action noise{gains}\n{env_id}, {rows[0]['episodes']} validation scenes", fontsize=9)
     axes.set_ylim(0, 100)
     axes.legend(loc="lower left", bbox_to_anchor=(0.0, 0.12))
     figure.tight_layout()
@@ -243,7 +248,7 @@ def main() -> None:
     if args.plot is not None and len(settings) > 1:
         plot_gains(rows, args.env, args.plot)
     elif args.plot is not None:
-        plot(rows, args.mark, args.env, args.plot)
+        plot(rows, args.mark, args.env, args.plot, name_gains=bool(repulsions))
 
 
 if __name__ == "__main__":

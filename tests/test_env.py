@@ -272,6 +272,25 @@ def test_reset_options_override_the_start_and_reject_bad_ones() -> None:
     env.close()
 
 
+def test_start_problem_says_what_reset_would_raise() -> None:
+    env = gym.make("NewtonPF/PlanarReachTest2-v1").unwrapped
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.start_problem(np.zeros(15))
+    env.reset(seed=0)
+    clear = np.r_[0.005, np.zeros(14)]
+    assert env.start_problem(clear) is None
+    bad_starts = [np.r_[-0.06, np.zeros(14)], np.full(15, 1e9), np.zeros(14)]  # a forbidden zone, limits, shape
+    problems = [env.start_problem(start) for start in bad_starts]
+    assert "inside a forbidden zone" in problems[0]
+    assert problems[1].startswith("start[0] = 1e+09 rad is outside joint 0's limits")
+    assert problems[2] == "the start must have shape (15,), got (14,)"
+    for start, problem in zip(bad_starts, problems, strict=True):
+        with pytest.raises(ValueError) as raised:
+            env.reset(options={"start": start})
+        assert str(raised.value) == problem
+    env.close()
+
+
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_make_vec_runs_two_workers(mode: str) -> None:
     envs = gym.make_vec("NewtonPF/PlanarReach-v1", num_envs=2, vectorization_mode=mode)
