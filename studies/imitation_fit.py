@@ -20,6 +20,12 @@ error falls as the data grow. ``--data PATH`` keeps the collected pairs in an
 ``.npz`` (written if absent, read if present), so a second study skips the collection::
 
     .venv/bin/python studies/imitation_fit.py --curve --epochs 10 --data results/pairs.npz --json results/curve.json
+
+With ``--nets WIDTHxDEPTH ...`` it fits the ``gap_rows`` variant on all of the training episodes with each of these
+networks instead (the learner's is ``256x3``): does a larger network close the gap between the training and the
+held-out error? ::
+
+    .venv/bin/python studies/imitation_fit.py --nets 256x3 512x3 1024x3 --data results/pairs.npz --json results/nets.json
 """
 
 from __future__ import annotations
@@ -44,6 +50,8 @@ VARIANTS = {
     "both": (*BASE_KEYS, "gap_rows", "obstacles"),
 }
 NOISE_LEVELS = (0.0, 0.1, 0.2)
+#: The DAgger learner's hidden layers (agents/configs/dagger.yml).
+LEARNER_NET = (256, 256, 256)
 OBSTACLE_SLOTS = 16
 
 
@@ -79,9 +87,16 @@ CURVE_FRACTIONS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
 
 
 def fit(
-    inputs: np.ndarray, labels: np.ndarray, held: np.ndarray, epochs: int, seed: int, used: np.ndarray | None = None
+    inputs: np.ndarray,
+    labels: np.ndarray,
+    held: np.ndarray,
+    epochs: int,
+    seed: int,
+    used: np.ndarray | None = None,
+    hidden: tuple[int, ...] = LEARNER_NET,
 ) -> dict[str, Any]:
-    """Fit the 3 x 256 network; its RMS errors on the training and the held-out pairs.
+    """Fit a ReLU network of the ``hidden`` widths (default the learner's 3 x 256); its RMS errors on the training and
+    the held-out pairs.
 
     It trains on the ``used`` pairs (default: every pair not ``held``) for as many gradient steps as
     ``epochs`` passes over all the unheld pairs take, so that a smaller training set gets more passes, not fewer steps.
@@ -102,9 +117,9 @@ def fit(
     steps = epochs * per_pass
     layers: list[torch.nn.Module] = []
     width = inputs.shape[1]
-    for hidden in (256, 256, 256):
-        layers += [torch.nn.Linear(width, hidden), torch.nn.ReLU()]
-        width = hidden
+    for size in hidden:
+        layers += [torch.nn.Linear(width, size), torch.nn.ReLU()]
+        width = size
     network = torch.nn.Sequential(*layers, torch.nn.Linear(width, labels.shape[1]))
     optimizer = torch.optim.Adam(network.parameters(), lr=1e-3)
     rng = np.random.default_rng(seed)
@@ -132,10 +147,23 @@ def fit(
         "gradient_steps": steps,
         "training_pairs": len(train),
         "inputs": int(inputs.shape[1]),
+        "hidden": list(hidden),
         "train_rms": rms(train),
         "heldout_rms": rms(test),
         "best_heldout_rms": best,
     }
+
+
+def network_widths(text: str) -> tuple[int, ...]:
+    """``"512x3"`` -> ``(512, 512, 512)``: hidden layers of one width (an ``argparse`` type)."""
+    width, _, depth = text.partition("x")
+    try:
+        size, count = int(width), int(depth)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a network is WIDTHxDEPTH, e.g. 512x3, got {text!r}") from None
+    if not (1 <= size <= 4096 and 1 <= count <= 8):
+        raise argparse.ArgumentTypeError(f"a network's width must lie in [1, 4096] and its depth in [1, 8], got {text!r}")
+    return (size,) * count
 
 
 def main() -> None:
@@ -146,6 +174,13 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write the figures here")
     parser.add_argument("--curve", action="store_true", help="the learning curve of the gap_rows variant instead")
     parser.add_argument(
+        "--nets",
+        type=network_widths,
+        nargs="+",
+        metavar="WIDTHxDEPTH",
+        help="fit the gap_rows variant with each of these networks instead (e.g. 256x3 512x3 1024x3)",
+    )
+    parser.add_argument(
         "--data",
         type=Path,
         help="an .npz of the pairs: read if it exists (collected with the same --pairs and --seed), else collected and written",
@@ -153,6 +188,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.pairs < 100 or args.epochs < 1:
         parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
+    if args.curve and args.nets:
+        parser.error("--curve and --nets are two studies; give one")
     if args.data is not None and args.data.exists():
         with np.load(args.data) as stored:
             # A file from another collection would give figures that the command line does not describe.
@@ -191,6 +228,15 @@ def main() -> None:
             result["curve"].append(figures)
             pairs, best = figures["training_pairs"], figures["best_heldout_rms"]
             print(f"{len(chosen):>6} training episodes ({pairs} pairs): best held out {best:.3f}")
+    elif args.nets:
+        inputs = stacked(VARIANTS["gap_rows"])
+        result["nets"] = []
+        for hidden in args.nets:
+            figures = fit(inputs, labels, held, args.epochs, args.seed, hidden=hidden)
+            result["nets"].append(figures)
+            train, heldout, best = figures["train_rms"], figures["heldout_rms"], figures["best_heldout_rms"]
+            name = f"{hidden[0]} x {len(hidden)}"
+            print(f"{name:>12}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})", flush=True)
     else:
         for name, keys in VARIANTS.items():
             figures = fit(stacked(keys), labels, held, args.epochs, args.seed)
