@@ -10,9 +10,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from controllers._validation import check_positive, check_positive_int
+from controllers._validation import as_finite_array, check_positive, check_positive_int
 from controllers.chain import planar_arm
 from controllers.damper import gap_rows_kernel
 from controllers.field import NearestObstacles, PotentialField, nearest_obstacles_packed
@@ -338,7 +338,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             scene = scene.with_start(options["start"])
         self._check_scene(scene)
         self._load_scene(scene)
-        problem = self._zone_problem(scene.start)
+        assert self.field is not None
+        problem = self._zone_problem(self.field, scene.start)
         if problem is not None:
             raise ValueError(problem)
         self._sim.reset_joint_angles(scene.start)
@@ -428,24 +429,33 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
                 f"{SCENE_ATTEMPTS} draws; use more links (default 15 of 0.2 m) or fewer obstacles (n_obstacles)"
             ) from error
 
-    def start_problem(self, start: NDArray[np.float64]) -> str | None:
+    def start_problem(self, start: ArrayLike) -> str | None:
         """Why ``start`` cannot begin an episode in the loaded scene, or ``None`` if it can.
 
-        The checks ``reset`` makes of a start (``options["start"]``), without raising: a wrapper that proposes its own
-        starts (:class:`~gym_newtonpf.reverse_starts.ReverseStarts`) asks before it resets.
+        The checks ``reset`` makes of a start, in its order, without raising: a wrapper that proposes its own starts
+        (:class:`~gym_newtonpf.reverse_starts.ReverseStarts`) asks before it resets.
 
         Args:
             start: A configuration, shape ``(n_joints,)`` [rad].
 
         Returns:
-            The message ``reset`` would raise (a wrong shape, an angle outside its joint's limits, a link inside a
-            forbidden zone of the loaded scene's obstacles), or ``None``.
+            The message that ``reset(options={"scene": env.scene, "start": start})`` would raise (a value that is not
+            finite, a wrong shape, an angle outside its joint's limits, a link inside a forbidden zone of the loaded
+            scene's obstacles), or ``None``. A plain ``reset(options={"start": start})`` draws a new scene on random
+            levels, whose obstacles may differ.
+
+        Raises:
+            RuntimeError: If the env is closed or has no scene loaded yet (call ``reset()`` first).
         """
         self._check_open()
         if self.field is None:
             raise RuntimeError("no scene is loaded: call reset() first")
-        start = np.asarray(start, dtype=np.float64)
-        return self._limits_problem(start) or self._zone_problem(start)
+        try:
+            checked = as_finite_array("start", start, (None,))  # what Scene.with_start checks first
+        except ValueError as error:
+            return str(error)
+        problem = self._limits_problem(checked)
+        return problem if problem is not None else self._zone_problem(self.field, checked)
 
     def _limits_problem(self, start: NDArray[np.float64]) -> str | None:
         n = self.chain.n_joints
@@ -458,8 +468,9 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             return f"start[{j}] = {start[j]:g} rad is outside joint {j}'s limits [{low[j]:g}, {high[j]:g}] rad"
         return None
 
-    def _zone_problem(self, start: NDArray[np.float64]) -> str | None:
-        evaluation = self.field.evaluate(start, with_gradient=False)  # type: ignore[union-attr]
+    @staticmethod
+    def _zone_problem(field: PotentialField, start: NDArray[np.float64]) -> str | None:
+        evaluation = field.evaluate(start, with_gradient=False)
         if evaluation.violation is not None:
             return f"the start configuration is inside a forbidden zone: {evaluation.violation.describe()}"
         return None

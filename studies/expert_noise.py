@@ -126,11 +126,16 @@ def noisy_episodes(
     }
 
 
-def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path, name_gains: bool = False) -> None:
+def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path, *, name_gains: bool = False) -> None:
     """Success and collision rates against sigma, with their 95 % intervals and the ``marks``.
 
-    ``name_gains`` puts the expert's repulsion gain and influence radius in the title (for a ``--repulsion`` run;
-    without one the expert has its margin gains, as the README's plot says).
+    Args:
+        rows: One record of :func:`noisy_episodes` per sigma, of one repulsion setting.
+        marks: Errors to draw as vertical lines, in action units (e.g. a learner's held-out RMS).
+        env_id: The env's id, for the title.
+        path: Where to write the PNG.
+        name_gains: Put the expert's repulsion gain and influence radius in the title (a ``--repulsion`` run; without
+            one the expert has its margin gains, as the README's plot says).
     """
     import matplotlib
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +51,7 @@ VARIANTS = {
     "both": (*BASE_KEYS, "gap_rows", "obstacles"),
 }
 NOISE_LEVELS = (0.0, 0.1, 0.2)
-#: The DAgger learner's hidden layers (agents/configs/dagger.yml).
+#: The DAgger learner's hidden layers (its policy's ``pi`` network in agents/configs/dagger.yml).
 LEARNER_NET = (256, 256, 256)
 OBSTACLE_SLOTS = 16
 
@@ -95,14 +96,26 @@ def fit(
     used: np.ndarray | None = None,
     hidden: tuple[int, ...] = LEARNER_NET,
 ) -> dict[str, Any]:
-    """Fit a ReLU network of the ``hidden`` widths (default the learner's 3 x 256); its RMS errors on the training and
-    the held-out pairs.
+    """Fit a ReLU network to the labels; its RMS action errors on the training and the held-out pairs.
 
     It trains on the ``used`` pairs (default: every pair not ``held``) for as many gradient steps as
     ``epochs`` passes over all the unheld pairs take, so that a smaller training set gets more passes, not fewer steps.
     It scores the held-out pairs after each such pass's worth of steps, ``epochs`` times whatever the set's size, so
     that the best of them is picked from as many chances for a small set as for a large one. The inputs are
     standardised by the training pairs' own statistics.
+
+    Args:
+        inputs: The observations, flattened and stacked, shape ``(N, D)``.
+        labels: The expert's actions, shape ``(N, 15)``, in the [-1, 1] action units.
+        held: Which pairs are held out, shape ``(N,)``, bool.
+        epochs: Passes over all the unheld pairs that the gradient steps amount to.
+        seed: Seeds torch's initialisation and the batches' order.
+        used: Which pairs may be trained on, shape ``(N,)``, bool (default: all).
+        hidden: The hidden layers' widths (default: the DAgger learner's 3 x 256).
+
+    Returns:
+        ``epochs``, ``gradient_steps``, ``training_pairs``, ``inputs`` (D), ``hidden``, and the RMS errors after
+        clipping to [-1, 1]: ``train_rms``, ``heldout_rms`` (at the end) and ``best_heldout_rms`` (the best score).
     """
     import torch
 
@@ -155,12 +168,15 @@ def fit(
 
 
 def network_widths(text: str) -> tuple[int, ...]:
-    """``"512x3"`` -> ``(512, 512, 512)``: hidden layers of one width (an ``argparse`` type)."""
-    width, _, depth = text.partition("x")
-    try:
-        size, count = int(width), int(depth)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a network is WIDTHxDEPTH, e.g. 512x3, got {text!r}") from None
+    """``"512x3"`` -> ``(512, 512, 512)``: hidden layers of one width (an ``argparse`` type).
+
+    Raises:
+        argparse.ArgumentTypeError: If ``text`` is not WIDTHxDEPTH with a width in [1, 4096] and a depth in [1, 8].
+    """
+    match = re.fullmatch(r"(\d+)x(\d+)", text)
+    if match is None:
+        raise argparse.ArgumentTypeError(f"a network is WIDTHxDEPTH, e.g. 512x3, got {text!r}")
+    size, count = int(match[1]), int(match[2])
     if not (1 <= size <= 4096 and 1 <= count <= 8):
         raise argparse.ArgumentTypeError(f"a network's width must lie in [1, 4096] and its depth in [1, 8], got {text!r}")
     return (size,) * count
@@ -172,8 +188,9 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=40, help="passes over the training pairs per variant")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write the figures here")
-    parser.add_argument("--curve", action="store_true", help="the learning curve of the gap_rows variant instead")
-    parser.add_argument(
+    study = parser.add_mutually_exclusive_group()
+    study.add_argument("--curve", action="store_true", help="the learning curve of the gap_rows variant instead")
+    study.add_argument(
         "--nets",
         type=network_widths,
         nargs="+",
@@ -188,8 +205,6 @@ def main() -> None:
     args = parser.parse_args()
     if args.pairs < 100 or args.epochs < 1:
         parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
-    if args.curve and args.nets:
-        parser.error("--curve and --nets are two studies; give one")
     if args.data is not None and args.data.exists():
         with np.load(args.data) as stored:
             # A file from another collection would give figures that the command line does not describe.

@@ -279,14 +279,21 @@ def test_start_problem_says_what_reset_would_raise() -> None:
     env.reset(seed=0)
     clear = np.r_[0.005, np.zeros(14)]
     assert env.start_problem(clear) is None
-    bad_starts = [np.r_[-0.06, np.zeros(14)], np.full(15, 1e9), np.zeros(14)]  # a forbidden zone, limits, shape
-    problems = [env.start_problem(start) for start in bad_starts]
-    assert "inside a forbidden zone" in problems[0]
-    assert problems[1].startswith("start[0] = 1e+09 rad is outside joint 0's limits")
-    assert problems[2] == "the start must have shape (15,), got (14,)"
-    for start, problem in zip(bad_starts, problems, strict=True):
+    in_zone = np.r_[-0.06, np.zeros(14)]  # swings link 7 into obstacle 8
+    bad_starts = {
+        "inside a forbidden zone": in_zone,
+        "start[0] = 1e+09 rad is outside joint 0's limits": np.full(15, 1e9),
+        "start[14] = 1e+09 rad is outside joint 14's limits": np.r_[in_zone[:14], 1e9],  # limits before the zone
+        "the start must have shape (15,), got (14,)": np.zeros(14),
+        "start must be finite, got nan at index 0": np.r_[np.nan, np.zeros(14)],
+        "start must be finite, got inf at index 3": np.r_[np.zeros(3), np.inf, np.zeros(11)],
+        "start must have shape (any,), got shape (15, 1)": np.zeros((15, 1)),
+    }
+    for expected, start in bad_starts.items():
+        problem = env.start_problem(start)
+        assert problem is not None and expected in problem
         with pytest.raises(ValueError) as raised:
-            env.reset(options={"start": start})
+            env.reset(options={"scene": env.scene, "start": start})
         assert str(raised.value) == problem
     env.close()
 
