@@ -167,6 +167,12 @@ def fit(
     }
 
 
+def fit_line(name: str, figures: dict[str, Any]) -> str:
+    """One line of a fit's RMS errors (:func:`fit`'s figures) for the console."""
+    train, heldout, best = figures["train_rms"], figures["heldout_rms"], figures["best_heldout_rms"]
+    return f"{name:>14}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})"
+
+
 def network_widths(text: str) -> tuple[int, ...]:
     """``"512x3"`` -> ``(512, 512, 512)``: hidden layers of one width (an ``argparse`` type).
 
@@ -249,15 +255,12 @@ def main() -> None:
         for hidden in args.nets:
             figures = fit(inputs, labels, held, args.epochs, args.seed, hidden=hidden)
             result["nets"].append(figures)
-            train, heldout, best = figures["train_rms"], figures["heldout_rms"], figures["best_heldout_rms"]
-            name = f"{hidden[0]} x {len(hidden)}"
-            print(f"{name:>12}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})", flush=True)
+            print(fit_line(f"{hidden[0]} x {len(hidden)}", figures), flush=True)
     else:
         for name, keys in VARIANTS.items():
             figures = fit(stacked(keys), labels, held, args.epochs, args.seed)
             result["variants"][name] = figures
-            train, heldout, best = figures["train_rms"], figures["heldout_rms"], figures["best_heldout_rms"]
-            print(f"{name:>14}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})")
+            print(fit_line(name, figures), flush=True)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))
