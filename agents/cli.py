@@ -128,8 +128,18 @@ def _train(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         reverse_starts=args.reverse_starts,
         filter_penalty=args.filter_penalty,
+        keep_checkpoints=args.keep_checkpoints,
     )
     print(json.dumps(result, indent=2))
+    return 0
+
+
+def _reselect(args: argparse.Namespace) -> int:
+    from agents.reselection import RESELECTED_MODEL, format_reselection, reselect
+
+    document = reselect(args.run, episodes=args.episodes, top=args.top, progress=not args.quiet)
+    print(format_reselection(document))
+    print(f"chosen: the model of {document['chosen']:,} steps, copied to {args.run / RESELECTED_MODEL}")
     return 0
 
 
@@ -324,10 +334,27 @@ def build_parser() -> argparse.ArgumentParser:
         "K < 0.8/300 on the dense reward, 1/300 on the sparse one (default: 0)",
     )
     training.add_argument(
+        "--keep-checkpoints",
+        action="store_true",
+        help="RL: keep every validated model in OUT/validated/, for newtonpf reselect (about 2 MB each)",
+    )
+    training.add_argument(
         "--torch-threads", type=int, default=1, help="threads torch may use (default: 1; more oversubscribe a shared machine)"
     )
     training.add_argument("--quiet", action="store_true", help="no progress bar")
     training.set_defaults(handler=_train)
+
+    reselection = commands.add_parser(
+        "reselect",
+        help="choose a run's checkpoint again, on more validation scenes",
+        description="Score the best checkpoints of a newtonpf train --keep-checkpoints run on new validation scenes "
+        "(after the ones it was trained with) and copy the best to OUT/reselected_model.zip.",
+    )
+    reselection.add_argument("--run", type=Path, required=True, help="the run's folder (newtonpf train --out)")
+    reselection.add_argument("--episodes", type=int, default=300, help="new validation scenes per candidate (default: 300)")
+    reselection.add_argument("--top", type=int, default=5, help="candidates, the run's best on its validation (default: 5)")
+    reselection.add_argument("--quiet", action="store_true", help="no progress bar")
+    reselection.set_defaults(handler=_reselect)
 
     from agents.comparison import BACKENDS, CONTROLLER_METHODS, DEFAULT_EPISODES, FILTER_MODES
 

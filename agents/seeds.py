@@ -20,5 +20,7 @@ from __future__ import annotations
 TRAINING_SEEDS = (1_000, 400_000)
 #: First seed of the validation scenes.
 VALIDATION_SEED = 900_000
+#: One past the last validation seed: ``range(VALIDATION_SEED, VALIDATION_END)`` are the validation scenes.
+VALIDATION_END = 1_000_000
 #: First seed of the test scenes, the default of ``newtonpf eval --seed``.
 TEST_SEED = 2_000_000

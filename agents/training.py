@@ -7,6 +7,8 @@ A run lives in one folder ``OUT``::
     OUT/metrics.json       one validation record per evaluation (env steps, success, collisions, clearance, ...)
     OUT/best_model.zip     the checkpoint with the best validation success (fewest collisions on a tie)
     OUT/model.zip          the final model, written when the run finishes
+    OUT/validated/         with ``keep_checkpoints``: every validated model, ``model_<env steps>.zip``,
+                           for :func:`agents.reselection.reselect` to choose among on more scenes
     OUT/tensorboard/       SB3's logs, the validation figures among them (``tensorboard --logdir OUT``)
 
 **Validation.** Every ``eval_freq`` env steps the policy (deterministic) runs
@@ -91,6 +93,8 @@ COMPARED_KEYS = (
     "reverse_starts",
     "filter_penalty",
 )
+#: The subfolder of a run's folder that holds every validated model (``keep_checkpoints``).
+VALIDATED_DIR = "validated"
 #: Largest run seed whose training scenes stay inside ``TRAINING_SEEDS``.
 MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
 #: Restarts a run may have before its env seeds would reach the next run seed's.
@@ -133,6 +137,8 @@ class RunSpec:
             (:class:`~gym_newtonpf.reverse_starts.ReverseStarts`); validation always starts upright.
         filter_penalty: :math:`\\kappa \\ge 0` of the safety filter's intervention penalty on the training envs
             (:class:`~gym_newtonpf.safety_filter.SafetyFilter`); needs ``safety_filter``. Validation is unpenalised.
+        keep_checkpoints: Keep every validated model in ``OUT/validated/`` (a PPO model of the shipped size is
+            2.2 MB, so 20 validations take some 45 MB). It changes no step of training, so a rerun need not repeat it.
     """
 
     algo: str
@@ -149,6 +155,7 @@ class RunSpec:
     init: Path | None = None
     reverse_starts: float = 0.0
     filter_penalty: float = 0.0
+    keep_checkpoints: bool = False
 
     def __post_init__(self) -> None:
         check_positive_int("torch_threads", self.torch_threads)
@@ -245,6 +252,11 @@ def open_run_folder(out: Path, document: dict[str, Any], compared: Sequence[str]
         _write_json(path, {**saved, "steps": document["steps"], "extended": extensions})
 
 
+def validated_path(out: Path, timesteps: int) -> Path:
+    """Where a run kept with ``keep_checkpoints`` holds its model validated at ``timesteps`` env steps."""
+    return out / VALIDATED_DIR / f"model_{timesteps}.zip"
+
+
 def save_model(model: Any, path: Path) -> None:
     """``model.save(path)`` by way of a partial file, so that a kill mid-save leaves the old zip whole."""
     partial = path.with_name(path.stem + ".partial.zip")
@@ -272,16 +284,28 @@ def make_training_env(
     return wrap_env(env, wrapper, safety_filter, filter_penalty)
 
 
-def validation_record(env: gym.Env[Any, Any], policy: Any, episodes: int) -> dict[str, Any]:
-    """``policy`` (SB3's ``predict``, deterministic) on validation scenes ``VALIDATION_SEED + i``, ``i < episodes``.
+def validation_record(
+    env: gym.Env[Any, Any],
+    policy: Any,
+    episodes: int,
+    first_seed: int = VALIDATION_SEED,
+    on_episode: Callable[[], Any] | None = None,
+) -> dict[str, Any]:
+    """``policy`` (SB3's ``predict``, deterministic) on validation scenes ``first_seed + i``, ``i < episodes``.
+
+    ``on_episode``, if given, is called after each episode (a progress bar's ``update``).
 
     Returns:
         ``episodes``, ``success_rate`` with its ``success_ci95``, ``collision_rate``, the
         10th percentile and median of the episode-minimum clearance [m], ``mean_return``
         and ``mean_steps``.
     """
-    records = [run_episode(env, policy, VALIDATION_SEED + i) for i in range(episodes)]
-    summary = summarise("", "", VALIDATION_SEED, records)
+    records = []
+    for i in range(episodes):
+        records.append(run_episode(env, policy, first_seed + i))
+        if on_episode is not None:
+            on_episode()
+    summary = summarise("", "", first_seed, records)
     return {
         "episodes": len(records),
         "success_rate": summary["success_rate"],
@@ -390,6 +414,10 @@ class Run:
         if self.best is None or score > self.best:
             self.best = score
             save_model(model, self.out / "best_model.zip")
+        if self.spec.keep_checkpoints:
+            kept = validated_path(self.out, record["timesteps"])
+            kept.parent.mkdir(exist_ok=True)
+            save_model(model, kept)
         self.save_checkpoint(model)
 
     def save_checkpoint(self, model: Any) -> None:
@@ -558,6 +586,7 @@ def train_any(
     progress: bool = True,
     reverse_starts: float = 0.0,
     filter_penalty: float = 0.0,
+    keep_checkpoints: bool = False,
 ) -> dict[str, Any]:
     """Train (or resume) any algorithm of :data:`ALGOS`, as ``newtonpf train`` does; the run's result.
 
@@ -567,7 +596,8 @@ def train_any(
     Raises:
         ValueError: For an unknown ``algo``, an option the algorithm does not take (``waypoint`` reads its
             budget from its config: no ``steps``; imitation validates every round: no ``n_envs``,
-            ``safety_filter``, ``eval_freq``, ``init``, ``reverse_starts`` or ``filter_penalty``), or a bad spec.
+            ``safety_filter``, ``eval_freq``, ``init``, ``reverse_starts``, ``filter_penalty`` or
+            ``keep_checkpoints``), or a bad spec.
     """
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
@@ -580,6 +610,7 @@ def train_any(
             "--init": init is not None,
             "--reverse-starts": bool(reverse_starts),
             "--filter-penalty": bool(filter_penalty),
+            "--keep-checkpoints": keep_checkpoints,
             "--steps": algo == "waypoint" and steps is not None,
         }
         refused = [name for name, set_ in given.items() if set_]
@@ -611,5 +642,6 @@ def train_any(
         init=init,
         reverse_starts=reverse_starts,
         filter_penalty=filter_penalty,
+        keep_checkpoints=keep_checkpoints,
     )
     return train(spec, progress=progress)

@@ -1,0 +1,124 @@
+"""``newtonpf train --keep-checkpoints`` and ``newtonpf reselect``: the checkpoint chosen again on new validation scenes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_training import tiny_config
+
+import agents.reselection as reselection
+from agents.cli import main
+from agents.loading import load_agent
+from agents.reselection import RESELECTED_MODEL, RESELECTION_JSON, candidates, reselect
+from agents.seeds import VALIDATION_END, VALIDATION_SEED
+from agents.training import RunSpec, make_training_env, train, validated_path, validation_record
+from agents.zoo_config import resolve
+
+ENV_ID = "NewtonPF/PlanarReachEasy-v1"
+
+
+def tiny_run(tmp_path: Path, name: str, keep: bool = True, eval_episodes: int = 1) -> Path:
+    out = tmp_path / name
+    config = tiny_config(tmp_path, "ppo", ENV_ID)
+    spec = RunSpec("ppo", ENV_ID, 0, out, config=config, steps=256, eval_freq=64, eval_episodes=eval_episodes)
+    train(RunSpec(**{**spec.__dict__, "keep_checkpoints": keep}), progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def kept_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tiny_run(tmp_path_factory.mktemp("reselection"), "kept")
+
+
+def test_keeping_checkpoints_keeps_every_validated_model_and_changes_no_step_of_training(tmp_path: Path) -> None:
+    kept, plain = tiny_run(tmp_path, "kept"), tiny_run(tmp_path, "plain", keep=False)
+    metrics = json.loads((kept / "metrics.json").read_text())
+    assert [record["timesteps"] for record in metrics] == [64, 128, 192, 256]
+    assert all(validated_path(kept, record["timesteps"]).is_file() for record in metrics)
+    assert not (plain / "validated").exists()
+    for record in metrics:
+        _, model = load_agent(str(validated_path(kept, record["timesteps"])))
+        assert model.num_timesteps == record["timesteps"]
+    without_wall = [{k: v for k, v in r.items() if k != "wall_s"} for r in metrics]
+    plain_metrics = json.loads((plain / "metrics.json").read_text())
+    assert without_wall == [{k: v for k, v in r.items() if k != "wall_s"} for r in plain_metrics]
+    _, last_kept = load_agent(str(kept / "model.zip"))
+    _, last_plain = load_agent(str(plain / "model.zip"))
+    for a, b in zip(last_kept.policy.parameters(), last_plain.policy.parameters(), strict=True):
+        assert np.array_equal(a.detach().numpy(), b.detach().numpy())
+
+
+def test_reselect_scores_the_kept_models_on_the_next_validation_scenes(
+    kept_run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["reselect", "--run", str(kept_run), "--episodes", "2", "--top", "2", "--quiet"]) == 0
+    assert "chosen: the model of" in capsys.readouterr().out
+    document = json.loads((kept_run / RESELECTION_JSON).read_text())
+    metrics = json.loads((kept_run / "metrics.json").read_text())
+    ranked = sorted(metrics, key=lambda r: (r["success_rate"], -r["collision_rate"], r["timesteps"]), reverse=True)
+    assert [entry["timesteps"] for entry in document["candidates"]] == [r["timesteps"] for r in ranked[:2]]
+    # After the one scene the run validated on, so that its luck does not carry into the choice.
+    assert document["first_seed"] == VALIDATION_SEED + 1 and document["episodes"] == 2
+    config = json.loads((kept_run / "config.json").read_text())
+    hyper = resolve(config["hyperparams"])
+    env = make_training_env(ENV_ID, hyper.env_kwargs, hyper.env_wrapper, config["safety_filter"])
+    for entry in document["candidates"]:
+        _, model = load_agent(str(validated_path(kept_run, entry["timesteps"])), env)
+        assert entry["reselection"] == validation_record(env, model, 2, VALIDATION_SEED + 1)
+        assert entry["training_validation"] == next(r for r in metrics if r["timesteps"] == entry["timesteps"])
+    env.close()
+    chosen = validated_path(kept_run, document["chosen"]).read_bytes()
+    assert (kept_run / RESELECTED_MODEL).read_bytes() == chosen
+
+
+def fake_scores(rates: dict[int, float], calls: list[int], fail_at: int | None = None) -> Any:
+    def score(env: Any, model: Any, episodes: int, first_seed: int, on_episode: Any = None) -> dict[str, Any]:
+        steps = int(model.num_timesteps)
+        if steps == fail_at:
+            raise KeyboardInterrupt
+        calls.append(steps)
+        return {"episodes": episodes, "success_rate": rates[steps], "success_ci95": [0.0, 1.0], "collision_rate": 0.0}
+
+    return score
+
+
+def test_reselect_chooses_on_the_new_scenes_and_an_interrupted_one_rescores_only_what_it_had_not(
+    kept_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (kept_run / RESELECTION_JSON).unlink(missing_ok=True)
+    order = [entry["timesteps"] for entry in candidates(kept_run, 3)]
+    # The run's third choice is best on the new scenes.
+    rates = {order[0]: 0.2, order[1]: 0.3, order[2]: 0.5}
+    calls: list[int] = []
+    monkeypatch.setattr(reselection, "validation_record", fake_scores(rates, calls, fail_at=order[2]))
+    with pytest.raises(KeyboardInterrupt):
+        reselect(kept_run, episodes=7, top=3, progress=False)
+    partial = json.loads((kept_run / RESELECTION_JSON).read_text())
+    assert [entry["timesteps"] for entry in partial["candidates"]] == order[:2] and partial["chosen"] is None
+    monkeypatch.setattr(reselection, "validation_record", fake_scores(rates, calls))
+    document = reselect(kept_run, episodes=7, top=3, progress=False)
+    assert calls == order  # the first two once, before the interruption; the third after it
+    assert document["chosen"] == order[2]
+    assert (kept_run / RESELECTED_MODEL).read_bytes() == validated_path(kept_run, order[2]).read_bytes()
+    # Other scenes: every candidate again.
+    reselect(kept_run, episodes=8, top=3, progress=False)
+    assert calls == order + order
+
+
+def test_reselect_refuses_bad_input_by_name(kept_run: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"top must be an integer >= 1, got 0"):
+        reselect(kept_run, top=0)
+    with pytest.raises(ValueError, match=r"episodes must be an integer >= 1, got 0"):
+        reselect(kept_run, episodes=0)
+    most = VALIDATION_END - VALIDATION_SEED - 1
+    with pytest.raises(ValueError, match=rf"episodes must be at most {most:,}, .* got {most + 1:,}"):
+        reselect(kept_run, episodes=most + 1)
+    with pytest.raises(ValueError, match="is not a newtonpf train folder"):
+        reselect(tmp_path)
+    plain = tiny_run(tmp_path, "plain", keep=False)
+    with pytest.raises(ValueError, match="kept none of its 4 validated models; train it with --keep-checkpoints"):
+        reselect(plain)
