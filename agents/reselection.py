@@ -39,7 +39,6 @@ RESELECTED_MODEL = "reselected_model.zip"
 
 
 def _rank(record: dict[str, Any]) -> tuple[float, float, int]:
-    # As training ranks its checkpoints (success, then fewer collisions); then the later one, trained longer.
     return (record["success_rate"], -record["collision_rate"], record["timesteps"])
 
 
@@ -50,7 +49,10 @@ def _write_json(path: Path, document: Any) -> None:
 
 
 def candidates(run: Path, top: int) -> list[dict[str, Any]]:
-    """The ``top`` validation records of ``run`` whose model was kept, best first, as training ranked them.
+    """The ``top`` validation records of ``run`` whose model was kept, best first.
+
+    Ranked as training ranks them, by success and then fewer collisions; a tie goes to the later checkpoint, trained
+    longer (where ``best_model.zip`` keeps the earlier). The choice among them on the new scenes ranks the same way.
 
     Raises:
         ValueError: If ``run`` is not a run's folder or kept none of its validated models.
@@ -60,7 +62,9 @@ def candidates(run: Path, top: int) -> list[dict[str, Any]]:
     if not (run / "config.json").is_file() or not metrics_path.is_file():
         raise ValueError(f"{str(run)!r} is not a newtonpf train folder (no config.json and metrics.json)")
     metrics: list[dict[str, Any]] = json.loads(metrics_path.read_text())
-    kept = [record for record in metrics if validated_path(run, record["timesteps"]).is_file()]
+    # By steps: a file holds the last model validated at its steps.
+    by_steps = {record["timesteps"]: record for record in metrics}
+    kept = [record for record in by_steps.values() if validated_path(run, record["timesteps"]).is_file()]
     if not kept:
         raise ValueError(f"{str(run)!r} kept none of its {len(metrics)} validated models; train it with --keep-checkpoints")
     return sorted(kept, key=_rank, reverse=True)[:top]
