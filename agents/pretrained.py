@@ -22,6 +22,7 @@ from typing import Any
 
 from agents.evaluation import format_rate
 from agents.loading import AGENT_CARD, PRETRAINED_DIR
+from agents.training import validation_score
 from agents.zoo_config import CONFIG_DIR, config_path, read_entry
 
 #: Test episodes whose outcomes a shipped agent must still reach (its card records each one).
@@ -80,7 +81,7 @@ def _chosen_at(run: Path, model: str) -> str:
     if not records:
         return ""
     # The first record with the best (success, fewest collisions): the trainers keep the first best.
-    best = max(records, key=lambda r: (r["success_rate"], -r["collision_rate"]))
+    best = max(records, key=validation_score)
     return f"; the shipped model is its best validation checkpoint, at {int(best['timesteps']):,} steps"
 
 

@@ -8,7 +8,7 @@ figure comes from the test seeds, which nothing was designed, trained or selecte
 | 0 to 999 | design of the scene sampler, the lookahead and the gains |
 | :data:`TRAINING_SEEDS` | training (issue 8's agents) |
 | around 500,000 | trials in the issues |
-| :data:`VALIDATION_SEED` to 999,999 | validation: choosing the expert's gains, models and checkpoints |
+| :data:`VALIDATION_SEED` to 999,999 (:data:`VALIDATION_END`) | validation: choosing the expert's gains, models and checkpoints |
 | 1,000,000 to 1,999,999 | the first test block: it showed two faults, since fixed (a collision at a joint
   limit, and waypoint draws shared by every scene), so it counts as design |
 | from :data:`TEST_SEED` | test: every rate the README publishes |

@@ -42,6 +42,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -54,8 +55,8 @@ import gymnasium as gym
 import numpy as np
 
 from agents.evaluation import make_env, run_episode, summarise, wrap_env
-from agents.loading import write_agent_card
-from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
+from agents.loading import AGENT_CARD, write_agent_card
+from agents.seeds import TRAINING_SEEDS, VALIDATION_END, VALIDATION_SEED
 from agents.zoo_config import ZooHyperparams, config_path, read_entry, resolve
 from controllers._validation import check_non_negative, check_positive_int
 from gym_newtonpf.reverse_starts import ReverseStarts
@@ -138,7 +139,8 @@ class RunSpec:
         filter_penalty: :math:`\\kappa \\ge 0` of the safety filter's intervention penalty on the training envs
             (:class:`~gym_newtonpf.safety_filter.SafetyFilter`); needs ``safety_filter``. Validation is unpenalised.
         keep_checkpoints: Keep every validated model in ``OUT/validated/`` (a PPO model of the shipped size is
-            2.2 MB, so 20 validations take some 45 MB). It changes no step of training, so a rerun need not repeat it.
+            2.2 MB, so 20 validations take some 45 MB). It changes no step of training and is not compared on a
+            rerun, so a resumed run keeps its models only from the validations of a command that asks for it.
     """
 
     algo: str
@@ -178,6 +180,11 @@ class RunSpec:
             if getattr(self, name) is not None:
                 check_positive_int(name, getattr(self, name))
         check_positive_int("eval_episodes", self.eval_episodes)
+        if self.eval_episodes > VALIDATION_END - VALIDATION_SEED:
+            raise ValueError(
+                f"eval_episodes must be at most {VALIDATION_END - VALIDATION_SEED:,}, the validation seeds, "
+                f"got {self.eval_episodes:,}"
+            )
 
 
 def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
@@ -318,6 +325,11 @@ def validation_record(
     }
 
 
+def validation_score(record: dict[str, Any]) -> tuple[float, float]:
+    """How a validation record ranks, higher first: its success rate, then the fewer collisions."""
+    return (record["success_rate"], -record["collision_rate"])
+
+
 def _validation_callback(run: Run) -> Any:
     """The SB3 callback that has ``run`` validate, log and checkpoint every ``eval_freq`` env steps."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -410,13 +422,16 @@ class Run:
             if record[key] is not None:
                 logger.record(f"validation/{key}", record[key])
         logger.dump(record["timesteps"])
-        score = (record["success_rate"], -record["collision_rate"])
+        score = validation_score(record)
         if self.best is None or score > self.best:
             self.best = score
             save_model(model, self.out / "best_model.zip")
         if self.spec.keep_checkpoints:
             kept = validated_path(self.out, record["timesteps"])
-            kept.parent.mkdir(exist_ok=True)
+            if not kept.parent.is_dir():
+                kept.parent.mkdir()
+                # So that newtonpf eval scores a kept model in its env, as it does the run's own zips.
+                shutil.copyfile(self.out / AGENT_CARD, kept.parent / AGENT_CARD)
             save_model(model, kept)
         self.save_checkpoint(model)
 
@@ -549,7 +564,7 @@ class Run:
             "model": str(self.out / "model.zip"),
             "best_model": str(self.out / "best_model.zip"),
             "final": self.metrics[-1] if self.metrics else None,
-            "best": max(self.metrics, key=lambda r: (r["success_rate"], -r["collision_rate"])) if self.metrics else None,
+            "best": max(self.metrics, key=validation_score) if self.metrics else None,
         }
         return result
 

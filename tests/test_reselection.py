@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -12,8 +13,8 @@ from test_training import tiny_config
 
 import agents.reselection as reselection
 from agents.cli import main
-from agents.loading import load_agent
-from agents.reselection import RESELECTED_MODEL, RESELECTION_JSON, candidates, reselect
+from agents.loading import AGENT_CARD, load_agent
+from agents.reselection import RESELECTED_MODEL, RESELECTION_JSON, kept_checkpoints, reselect
 from agents.seeds import VALIDATION_END, VALIDATION_SEED
 from agents.training import RunSpec, make_training_env, train, validated_path, validation_record
 from agents.zoo_config import resolve
@@ -56,11 +57,10 @@ def test_reselect_scores_the_kept_models_on_the_next_validation_scenes(
     kept_run: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert main(["reselect", "--run", str(kept_run), "--episodes", "2", "--top", "2", "--quiet"]) == 0
-    assert "chosen: the model of" in capsys.readouterr().out
+    assert "The best 2 of 4 kept models (4 validated)." in capsys.readouterr().out
     document = json.loads((kept_run / RESELECTION_JSON).read_text())
     metrics = json.loads((kept_run / "metrics.json").read_text())
-    ranked = sorted(metrics, key=lambda r: (r["success_rate"], -r["collision_rate"], r["timesteps"]), reverse=True)
-    assert [entry["timesteps"] for entry in document["candidates"]] == [r["timesteps"] for r in ranked[:2]]
+    assert [entry["timesteps"] for entry in document["candidates"]] == [r["timesteps"] for r in kept_checkpoints(kept_run)[0][:2]]
     # After the one scene the run validated on, so that its luck does not carry into the choice.
     assert document["first_seed"] == VALIDATION_SEED + 1 and document["episodes"] == 2
     config = json.loads((kept_run / "config.json").read_text())
@@ -73,6 +73,29 @@ def test_reselect_scores_the_kept_models_on_the_next_validation_scenes(
     env.close()
     chosen = validated_path(kept_run, document["chosen"]).read_bytes()
     assert (kept_run / RESELECTED_MODEL).read_bytes() == chosen
+    # newtonpf eval finds the run's env beside a kept model, as beside the run's own zips.
+    assert (kept_run / "validated" / AGENT_CARD).read_text() == (kept_run / AGENT_CARD).read_text()
+
+
+def write_run(folder: Path, records: list[tuple[int, float, float]], kept: list[int]) -> Path:
+    """A run's folder by hand: (steps, success, collisions) per validation, and the steps whose model was kept."""
+    folder.mkdir()
+    (folder / "config.json").write_text(json.dumps({"eval_episodes": 50}))
+    metrics = [{"timesteps": t, "success_rate": s, "collision_rate": c} for t, s, c in records]
+    (folder / "metrics.json").write_text(json.dumps(metrics))
+    for steps in kept:
+        validated_path(folder, steps).parent.mkdir(exist_ok=True)
+        validated_path(folder, steps).write_bytes(b"")
+    return folder
+
+
+def test_kept_checkpoints_rank_by_success_then_collisions_then_the_later(tmp_path: Path) -> None:
+    records = [(100, 0.4, 0.1), (200, 0.5, 0.2), (300, 0.5, 0.0), (400, 0.4, 0.1), (500, 0.9, 0.0), (600, 0.6, 0.0)]
+    # 500 is the best but was not kept; 600 was validated twice, and its file holds the second model.
+    run = write_run(tmp_path / "run", [*records, (600, 0.3, 0.0)], kept=[100, 200, 300, 400, 600])
+    ranked, validated = kept_checkpoints(run)
+    assert [r["timesteps"] for r in ranked] == [300, 200, 400, 100, 600] and validated == 6
+    assert ranked[-1]["success_rate"] == 0.3
 
 
 def fake_scores(rates: dict[int, float], calls: list[int], fail_at: int | None = None) -> Any:
@@ -86,27 +109,35 @@ def fake_scores(rates: dict[int, float], calls: list[int], fail_at: int | None =
     return score
 
 
-def test_reselect_chooses_on_the_new_scenes_and_an_interrupted_one_rescores_only_what_it_had_not(
-    kept_run: Path, monkeypatch: pytest.MonkeyPatch
+def test_reselect_chooses_on_the_new_scenes_and_a_rerun_scores_only_what_it_had_not(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    (kept_run / RESELECTION_JSON).unlink(missing_ok=True)
-    order = [entry["timesteps"] for entry in candidates(kept_run, 3)]
+    run = tiny_run(tmp_path, "kept")
+    order = [entry["timesteps"] for entry in kept_checkpoints(run)[0][:3]]
     # The run's third choice is best on the new scenes.
     rates = {order[0]: 0.2, order[1]: 0.3, order[2]: 0.5}
     calls: list[int] = []
     monkeypatch.setattr(reselection, "validation_record", fake_scores(rates, calls, fail_at=order[2]))
     with pytest.raises(KeyboardInterrupt):
-        reselect(kept_run, episodes=7, top=3, progress=False)
-    partial = json.loads((kept_run / RESELECTION_JSON).read_text())
-    assert [entry["timesteps"] for entry in partial["candidates"]] == order[:2] and partial["chosen"] is None
+        reselect(run, episodes=7, top=3, progress=False)
+    assert not (run / RESELECTION_JSON).exists() and not (run / RESELECTED_MODEL).exists()  # nothing half-made
     monkeypatch.setattr(reselection, "validation_record", fake_scores(rates, calls))
-    document = reselect(kept_run, episodes=7, top=3, progress=False)
+    document = reselect(run, episodes=7, top=3, progress=False)
     assert calls == order  # the first two once, before the interruption; the third after it
     assert document["chosen"] == order[2]
-    assert (kept_run / RESELECTED_MODEL).read_bytes() == validated_path(kept_run, order[2]).read_bytes()
-    # Other scenes: every candidate again.
-    reselect(kept_run, episodes=8, top=3, progress=False)
+    assert (run / RESELECTED_MODEL).read_bytes() == validated_path(run, order[2]).read_bytes()
+    # Other scenes: every candidate again; then the first scenes again: nothing.
+    reselect(run, episodes=8, top=3, progress=False)
     assert calls == order + order
+    assert reselect(run, episodes=7, top=3, progress=False)["chosen"] == order[2] and calls == order + order
+    # A model retrained at the same steps (a resumed run) is scored anew, and only it.
+    shutil.copyfile(validated_path(run, order[0]), validated_path(run, order[1]))
+    reselect(run, episodes=7, top=3, progress=False)
+    assert calls == [*order, *order, order[0]]  # the copy reports the steps it was saved at
+    # A tie on the new scenes goes to the later checkpoint.
+    tied = {steps: 0.4 for steps in rates}
+    monkeypatch.setattr(reselection, "validation_record", fake_scores(tied, []))
+    assert reselect(run, episodes=9, top=3, progress=False)["chosen"] == max(order)
 
 
 def test_reselect_refuses_bad_input_by_name(kept_run: Path, tmp_path: Path) -> None:
@@ -120,5 +151,5 @@ def test_reselect_refuses_bad_input_by_name(kept_run: Path, tmp_path: Path) -> N
     with pytest.raises(ValueError, match="is not a newtonpf train folder"):
         reselect(tmp_path)
     plain = tiny_run(tmp_path, "plain", keep=False)
-    with pytest.raises(ValueError, match="kept none of its 4 validated models; train it with --keep-checkpoints"):
+    with pytest.raises(ValueError, match=r"kept none of its 4 validated models; train it \(RL only\) with --keep-checkpoints"):
         reselect(plain)

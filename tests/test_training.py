@@ -13,7 +13,7 @@ import yaml
 
 from agents.cli import main
 from agents.loading import load_agent
-from agents.seeds import VALIDATION_SEED
+from agents.seeds import VALIDATION_END, VALIDATION_SEED
 from agents.training import INIT_RUNS, SB3_RUNS, RunSpec, resolve_run, train, train_any
 from agents.zoo_config import CONFIG_DIR, read_entry, resolve
 from conftest import kill_when_checkpointed
@@ -89,6 +89,9 @@ def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path) 
         RunSpec("a2c", "NewtonPF/PlanarReach-v1", 0, tmp_path)
     with pytest.raises(ValueError, match=r"seed must be in \[0, 398\]"):
         RunSpec("ppo", "NewtonPF/PlanarReach-v1", 399, tmp_path)
+    most = VALIDATION_END - VALIDATION_SEED
+    with pytest.raises(ValueError, match=rf"eval_episodes must be at most {most:,}, the validation seeds, got {most + 1:,}"):
+        RunSpec("ppo", "NewtonPF/PlanarReach-v1", 0, tmp_path, eval_episodes=most + 1)
     schedule = resolve({"policy": "MultiInputPolicy", "n_timesteps": 10, "learning_rate": "lin_0.001"}).model_kwargs
     assert schedule["learning_rate"](1.0) == pytest.approx(1e-3) and schedule["learning_rate"](0.5) == pytest.approx(5e-4)
 
@@ -259,6 +262,6 @@ def test_smoke_ppo_from_dagger_starts_from_the_imitation_weights(tmp_path: Path)
 def test_imitation_and_waypoints_refuse_the_rl_options_by_name(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"^--safety-filter and --steps are for RL; waypoint reads n_scenes from its config$"):
         train_any("waypoint", "NewtonPF/PlanarReach-v1", 0, tmp_path / "w", steps=10, safety_filter=True)
-    with pytest.raises(ValueError, match=r"^--n-envs and --eval-freq are for RL; bc validates every round$"):
-        train_any("bc", "NewtonPF/PlanarReach-v1", 0, tmp_path / "b", n_envs=2, eval_freq=10)
+    with pytest.raises(ValueError, match=r"^--n-envs, --eval-freq and --keep-checkpoints are for RL; bc validates every round$"):
+        train_any("bc", "NewtonPF/PlanarReach-v1", 0, tmp_path / "b", n_envs=2, eval_freq=10, keep_checkpoints=True)
     assert not (tmp_path / "w").exists() and not (tmp_path / "b").exists()  # refused before anything was written
