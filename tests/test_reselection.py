@@ -22,11 +22,11 @@ from agents.zoo_config import resolve
 ENV_ID = "NewtonPF/PlanarReachEasy-v1"
 
 
-def tiny_run(tmp_path: Path, name: str, keep: bool = True, eval_episodes: int = 1) -> Path:
+def tiny_run(tmp_path: Path, name: str, keep: bool = True) -> Path:
     out = tmp_path / name
     config = tiny_config(tmp_path, "ppo", ENV_ID)
-    spec = RunSpec("ppo", ENV_ID, 0, out, config=config, steps=256, eval_freq=64, eval_episodes=eval_episodes)
-    train(RunSpec(**{**spec.__dict__, "keep_checkpoints": keep}), progress=False)
+    spec = RunSpec("ppo", ENV_ID, 0, out, config=config, steps=256, eval_freq=64, eval_episodes=1, keep_checkpoints=keep)
+    train(spec, progress=False)
     return out
 
 
