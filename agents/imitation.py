@@ -77,7 +77,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from agents.loading import write_agent_card
-from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
 from agents.training import _write_json, make_training_env, open_run_folder, save_model, validation_record
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
@@ -428,7 +428,7 @@ class ImitationSpec:
         check_positive_int("seed", self.seed, minimum=0)
         if self.steps is not None:
             check_positive_int("steps", self.steps)
-        check_positive_int("eval_episodes", self.eval_episodes)
+        check_validation_episodes(self.eval_episodes)
 
 
 def _new_model(env: gym.Env[Any, Any], config: ImitationConfig, seed: int) -> Any:

@@ -16,6 +16,10 @@ figure comes from the test seeds, which nothing was designed, trained or selecte
 
 from __future__ import annotations
 
+from typing import Any
+
+from controllers._validation import check_positive_int
+
 #: Seeds from which training scenes are drawn: ``range(*TRAINING_SEEDS)``.
 TRAINING_SEEDS = (1_000, 400_000)
 #: First seed of the validation scenes.
@@ -24,3 +28,16 @@ VALIDATION_SEED = 900_000
 VALIDATION_END = 1_000_000
 #: First seed of the test scenes, the default of ``newtonpf eval --seed``.
 TEST_SEED = 2_000_000
+
+
+def check_validation_episodes(value: Any) -> int:
+    """Return ``value`` as a count of validation episodes, or raise :class:`ValueError`.
+
+    Validation episode ``i`` plays the scene of seed ``VALIDATION_SEED + i``, so a count
+    past the validation seeds would validate on test seeds.
+    """
+    count = check_positive_int("eval_episodes", value)
+    if count > VALIDATION_END - VALIDATION_SEED:
+        most = VALIDATION_END - VALIDATION_SEED
+        raise ValueError(f"eval_episodes must be at most {most:,}, the validation seeds, got {count:,}")
+    return count

@@ -56,7 +56,7 @@ import numpy as np
 
 from agents.evaluation import make_env, run_episode, summarise, wrap_env
 from agents.loading import AGENT_CARD, write_agent_card
-from agents.seeds import TRAINING_SEEDS, VALIDATION_END, VALIDATION_SEED
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
 from agents.zoo_config import ZooHyperparams, config_path, read_entry, resolve
 from controllers._validation import check_non_negative, check_positive_int
 from gym_newtonpf.reverse_starts import ReverseStarts
@@ -179,12 +179,7 @@ class RunSpec:
         for name in ("steps", "n_envs", "eval_freq"):
             if getattr(self, name) is not None:
                 check_positive_int(name, getattr(self, name))
-        check_positive_int("eval_episodes", self.eval_episodes)
-        if self.eval_episodes > VALIDATION_END - VALIDATION_SEED:
-            raise ValueError(
-                f"eval_episodes must be at most {VALIDATION_END - VALIDATION_SEED:,}, the validation seeds, "
-                f"got {self.eval_episodes:,}"
-            )
+        check_validation_episodes(self.eval_episodes)
 
 
 def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:

@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
-from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
 from agents.training import _write_json, make_training_env, open_run_folder, validation_record
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
@@ -341,8 +341,15 @@ def train_waypoints(
 
     The outcomes are saved in chunks of :data:`CHUNK_SCENES` scenes under
     ``out/outcomes``; a rerun keeps every finished chunk.
+
+    Raises:
+        ValueError: For a negative ``seed``, an ``eval_episodes`` outside 1 to the number of validation seeds,
+            or a bad config.
     """
     import torch
+
+    check_positive_int("seed", seed, minimum=0)
+    check_validation_episodes(eval_episodes)
 
     torch.set_num_threads(1)  # agents.training's module docstring says why
     path = config_file if config_file is not None else config_path("waypoint")

@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from agents.cli import main
+from agents.imitation import ImitationSpec
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_END, VALIDATION_SEED
 from agents.training import INIT_RUNS, SB3_RUNS, RunSpec, resolve_run, train, train_any
@@ -72,7 +73,7 @@ def test_every_shipped_config_resolves_and_covers_the_random_levels() -> None:
                 assert hyper.n_timesteps > 0 and hyper.n_envs >= 1
 
 
-def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path) -> None:
+def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "c.yml"
     path.write_text(yaml.safe_dump({"NewtonPF/PlanarReach-v1": {"policy": "MultiInputPolicy", "n_timesteps": 10}}))
     with pytest.raises(ValueError, match="has no entry for 'NewtonPF/PlanarReachHard-v1'"):
@@ -90,8 +91,23 @@ def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path) 
     with pytest.raises(ValueError, match=r"seed must be in \[0, 398\]"):
         RunSpec("ppo", "NewtonPF/PlanarReach-v1", 399, tmp_path)
     most = VALIDATION_END - VALIDATION_SEED
-    with pytest.raises(ValueError, match=rf"eval_episodes must be at most {most:,}, the validation seeds, got {most + 1:,}"):
+    too_many = rf"eval_episodes must be at most {most:,}, the validation seeds, got {most + 1:,}"
+    with pytest.raises(ValueError, match=too_many):
         RunSpec("ppo", "NewtonPF/PlanarReach-v1", 0, tmp_path, eval_episodes=most + 1)
+
+    # Imitation and waypoint runs validate on the same seeds, so the same bound holds there, before any work
+    # (a waypoint run that got as far as making its env would run for minutes: fail at once instead).
+    def no_env(*args: object) -> None:
+        raise AssertionError("train_waypoints made its env before refusing its arguments")
+
+    monkeypatch.setattr("agents.waypoints.make_training_env", no_env)
+    with pytest.raises(ValueError, match=too_many):
+        ImitationSpec("bc", "NewtonPF/PlanarReach-v1", 0, tmp_path, eval_episodes=most + 1)
+    with pytest.raises(ValueError, match=too_many):
+        train_any("waypoint", "NewtonPF/PlanarReach-v1", 0, tmp_path / "waypoint", eval_episodes=most + 1)
+    with pytest.raises(ValueError, match=r"seed must be an integer >= 0, got -1"):
+        train_any("waypoint", "NewtonPF/PlanarReach-v1", -1, tmp_path / "waypoint")
+    assert not (tmp_path / "waypoint").exists()
     schedule = resolve({"policy": "MultiInputPolicy", "n_timesteps": 10, "learning_rate": "lin_0.001"}).model_kwargs
     assert schedule["learning_rate"](1.0) == pytest.approx(1e-3) and schedule["learning_rate"](0.5) == pytest.approx(5e-4)
 
