@@ -38,6 +38,16 @@ refuses weights that break either inequality. There is no per-step time
 penalty: without knowing the horizon it would make a short crash beat a long
 safe episode again; an agent's discount factor already rewards arriving early.
 
+A discount :math:`\gamma < 1` also changes what the shaping asks. With
+:math:`\Phi = -d / L`, Ng, Harada and Russell's (1999) potential-based shaping
+:math:`\gamma \Phi_t - \Phi_{t-1}`, which leaves the optimal policy as it is,
+is :math:`(d_{t-1} - \gamma d_t) / L`; the progress term is that minus
+:math:`(1 - \gamma)\, d_t / L`, a cost on every step for the distance still
+to go. So a discounted learner is paid to close the distance now rather than
+by a detour that closes it later (and, by the same reckoning for the
+clearance term, to stay out of the margin). The closer :math:`\gamma` is to 1,
+the smaller that cost.
+
 **Sparse.** :math:`r_t = [\text{success}_t] - [\text{collision}_t]`: +1 on
 success, -1 on a collision, 0 otherwise. The same order holds trivially: a
 crash returns -1, a safe failure 0, a success +1.
