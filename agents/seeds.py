@@ -34,7 +34,8 @@ def check_validation_episodes(value: Any) -> int:
     """Return ``value`` as a count of validation episodes, or raise :class:`ValueError`.
 
     Validation episode ``i`` plays the scene of seed ``VALIDATION_SEED + i``, so a count
-    past the validation seeds would validate on test seeds.
+    past the validation seeds would validate on the seeds after them: the first test block
+    (now design), then, from :data:`TEST_SEED`, the test scenes.
     """
     count = check_positive_int("eval_episodes", value)
     if count > VALIDATION_END - VALIDATION_SEED:

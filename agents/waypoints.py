@@ -343,8 +343,8 @@ def train_waypoints(
     ``out/outcomes``; a rerun keeps every finished chunk.
 
     Raises:
-        ValueError: For a negative ``seed``, an ``eval_episodes`` outside 1 to the number of validation seeds,
-            or a bad config.
+        ValueError: For a ``seed`` that is not an integer >= 0, an ``eval_episodes`` outside 1 to the number
+            of validation seeds, or a bad config.
     """
     import torch
 

@@ -40,8 +40,9 @@ safe episode again; an agent's discount factor already rewards arriving early.
 
 A discount :math:`\gamma < 1` also changes what the shaping asks. With
 :math:`\Phi = -d / L`, Ng, Harada and Russell's (1999) potential-based shaping
-:math:`\gamma \Phi_t - \Phi_{t-1}`, which leaves the optimal policy as it is,
-is :math:`(d_{t-1} - \gamma d_t) / L`; the progress term is that minus
+:math:`\gamma \Phi_t - \Phi_{t-1}`, which leaves the optimal policy as it is
+(their theorem, with :math:`\Phi = 0` where an episode ends), is
+:math:`(d_{t-1} - \gamma d_t) / L`; the progress term is that minus
 :math:`(1 - \gamma)\, d_t / L`, a cost on every step for the distance still
 to go. So a discounted learner is paid to close the distance now rather than
 by a detour that closes it later (and, by the same reckoning for the

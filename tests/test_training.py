@@ -94,6 +94,7 @@ def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path, 
     too_many = rf"eval_episodes must be at most {most:,}, the validation seeds, got {most + 1:,}"
     with pytest.raises(ValueError, match=too_many):
         RunSpec("ppo", "NewtonPF/PlanarReach-v1", 0, tmp_path, eval_episodes=most + 1)
+    assert RunSpec("ppo", "NewtonPF/PlanarReach-v1", 0, tmp_path, eval_episodes=most).eval_episodes == most
 
     # Imitation and waypoint runs validate on the same seeds, so the same bound holds there, before any work
     # (a waypoint run that got as far as making its env would run for minutes: fail at once instead).
