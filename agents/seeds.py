@@ -38,7 +38,7 @@ def check_validation_episodes(value: Any) -> int:
     (now design), then, from :data:`TEST_SEED`, the test scenes.
     """
     count = check_positive_int("eval_episodes", value)
-    if count > VALIDATION_END - VALIDATION_SEED:
-        most = VALIDATION_END - VALIDATION_SEED
+    most = VALIDATION_END - VALIDATION_SEED
+    if count > most:
         raise ValueError(f"eval_episodes must be at most {most:,}, the validation seeds, got {count:,}")
     return count
