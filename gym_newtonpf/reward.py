@@ -47,7 +47,8 @@ A discount :math:`\gamma < 1` also changes what the shaping asks. With
 to go. So a discounted learner is paid to close the distance now rather than
 by a detour that closes it later (and, by the same reckoning for the
 clearance term, to stay out of the margin). The closer :math:`\gamma` is to 1,
-the smaller that cost.
+the smaller that cost. :mod:`gym_newtonpf.discounted_shaping` adds the
+cost back, for training only.
 
 **Sparse.** :math:`r_t = [\text{success}_t] - [\text{collision}_t]`: +1 on
 success, -1 on a collision, 0 otherwise. The same order holds trivially: a

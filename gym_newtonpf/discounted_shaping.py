@@ -1,0 +1,108 @@
+r"""The dense reward's shaping made potential-based at the learner's discount, for training only.
+
+With :math:`\Phi = -(d / L + w_c s)` (:mod:`gym_newtonpf.reward` defines :math:`d`, :math:`L`,
+:math:`w_c` and the shortfall :math:`s`), the env's progress and clearance terms are Ng, Harada and
+Russell's (1999) shaping :math:`\gamma \Phi_t - \Phi_{t-1}` minus :math:`(1 - \gamma)(d_t / L + w_c s_t)`,
+a cost on every step for the distance still to go and the margin still entered. :class:`DiscountedShaping`
+adds that back:
+
+.. math::
+
+    r'_t = r_t + (1 - \gamma)\,\Big(\frac{d_t}{L} + w_c s_t\Big)
+         = \gamma \Phi_t - \Phi_{t-1} + B\,[\text{success}_t] - P\,[\text{collision}_t],
+
+so that a learner with discount :math:`\gamma` is no longer paid to close the distance now rather than by
+a detour, and its optimal policy is the one of the bonus and the penalty alone (their theorem; at a
+success :math:`d_T \le` ``tolerance``, so :math:`\Phi_T` is within :math:`\text{tolerance} / L` of 0).
+
+It is a training reward, not the env's: its undiscounted returns grow with the time an episode spends far
+from the goal, so the order of returns that :mod:`gym_newtonpf.reward` promises does not hold for it. An
+evaluation through it reports success, collisions and clearance as the env's do, but its mean return is
+not comparable with the env's. Dense rewards only; a sparse env passes through unchanged.
+
+:math:`d_t` comes from the observation's ``achieved_goal`` and ``desired_goal`` (float32, as the learner
+sees them) and :math:`s_t` from ``info["min_clearance"]``.
+
+A config names a wrapper class without arguments, so :class:`TowardGoalDiscountedShaping` is
+:class:`~gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal` with this shaping at
+:data:`CONFIG_GAMMA`, the discount of ``agents/configs/ppo_ee_goal.yml``:
+``env_wrapper: gym_newtonpf.discounted_shaping.TowardGoalDiscountedShaping``. Give the learner the same
+discount, or the shaping is not potential-based at it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from gym_newtonpf.end_effector_action import EndEffectorShapeTowardGoal
+from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reward import RewardParams, goal_distance, shortfall
+
+#: The learner's discount that :class:`TowardGoalDiscountedShaping` assumes (``ppo_ee_goal.yml``'s ``gamma``).
+CONFIG_GAMMA = 0.99
+
+
+def shaping_correction(observation: dict[str, Any], min_clearance: float, params: RewardParams, gamma: float) -> float:
+    """:math:`(1 - \\gamma)(d_t / L + w_c s_t)`, the term that makes the dense shaping potential-based at ``gamma``.
+
+    Args:
+        observation: The step's observation, with ``(3,)`` ``achieved_goal`` and ``desired_goal`` [m].
+        min_clearance: The step's ``info["min_clearance"]`` [m].
+        params: The env's reward weights.
+        gamma: The learner's discount, in ``(0, 1]``.
+    """
+    distance = float(goal_distance(observation["achieved_goal"][None], observation["desired_goal"][None])[0])
+    short = float(shortfall(np.array([min_clearance]), params.safety_margin)[0])
+    return (1.0 - gamma) * (distance / params.distance_scale + params.clearance_weight * short)
+
+
+def _check_env_and_gamma(wrapper: str, env: gym.Env[Any, Any], gamma: float) -> RewardParams:
+    base = env.unwrapped
+    if not isinstance(base, ReachEnv):
+        raise TypeError(f"{wrapper} wraps a gym_newtonpf ReachEnv, got {type(base).__name__}")
+    if not 0.0 < gamma <= 1.0:
+        raise ValueError(f"gamma must be in (0, 1], got {gamma}")
+    return base.reward_params
+
+
+class DiscountedShaping(gym.Wrapper[Any, Any, Any, Any]):
+    """Add :func:`shaping_correction` to every dense reward (module docstring).
+
+    Args:
+        env: A :class:`~gym_newtonpf.reach_env.ReachEnv`, possibly wrapped.
+        gamma: The learner's discount, in ``(0, 1]``.
+
+    Raises:
+        TypeError: If ``env`` is not one of ours.
+        ValueError: If ``gamma`` is outside ``(0, 1]``.
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], gamma: float) -> None:
+        super().__init__(env)
+        self.gamma = float(gamma)
+        self.params = _check_env_and_gamma(type(self).__name__, env, self.gamma)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        if self.params.reward_type == "dense":
+            reward = float(reward) + shaping_correction(observation, info["min_clearance"], self.params, self.gamma)
+        return observation, reward, terminated, truncated, info
+
+
+class TowardGoalDiscountedShaping(EndEffectorShapeTowardGoal):
+    """:class:`~gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal` whose reward is shaped as
+    :class:`DiscountedShaping` shapes it at :data:`CONFIG_GAMMA`: one class, for a config's ``env_wrapper``."""
+
+    def __init__(self, env: gym.Env[Any, Any]) -> None:
+        super().__init__(env)
+        self.gamma = CONFIG_GAMMA
+        self.params = _check_env_and_gamma(type(self).__name__, env, self.gamma)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = super().step(action)
+        if self.params.reward_type == "dense":
+            reward = float(reward) + shaping_correction(observation, info["min_clearance"], self.params, self.gamma)
+        return observation, reward, terminated, truncated, info
