@@ -12,8 +12,12 @@ adds that back:
          = \gamma \Phi_t - \Phi_{t-1} + B\,[\text{success}_t] - P\,[\text{collision}_t],
 
 so that a learner with discount :math:`\gamma` is no longer paid to close the distance now rather than by
-a detour, and its optimal policy is the one of the bonus and the penalty alone (their theorem; at a
-success :math:`d_T \le` ``tolerance``, so :math:`\Phi_T` is within :math:`\text{tolerance} / L` of 0).
+a detour. Over an episode the shaping sums, discounted, to :math:`\gamma^T \Phi_T - \Phi_0`. Their theorem
+(the optimal policy is the one of the bonus and the penalty alone) needs :math:`\Phi = 0` where an episode
+ends, and here it holds only nearly: a success ends with
+:math:`\Phi_T = -(d_T / L + w_c s_T)`, no more than :math:`\text{tolerance} / L + w_c` (0.107 with the
+defaults) in size, against the bonus of 1; a collision, which the safety filter prevents, ends with
+:math:`-(d_T / L + w_c)`.
 
 It is a training reward, not the env's: its undiscounted returns grow with the time an episode spends far
 from the goal, so the order of returns that :mod:`gym_newtonpf.reward` promises does not hold for it. An
@@ -26,8 +30,8 @@ sees them) and :math:`s_t` from ``info["min_clearance"]``.
 A config names a wrapper class without arguments, so :class:`TowardGoalDiscountedShaping` is
 :class:`~gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal` with this shaping at
 :data:`CONFIG_GAMMA`, the discount of ``agents/configs/ppo_ee_goal.yml``:
-``env_wrapper: gym_newtonpf.discounted_shaping.TowardGoalDiscountedShaping``. Give the learner the same
-discount, or the shaping is not potential-based at it.
+``env_wrapper: gym_newtonpf.discounted_shaping.TowardGoalDiscountedShaping`` (a test holds the two
+equal). Give the learner the same discount, or the shaping is not potential-based at it.
 """
 
 from __future__ import annotations
@@ -53,10 +57,22 @@ def shaping_correction(observation: dict[str, Any], min_clearance: float, params
         min_clearance: The step's ``info["min_clearance"]`` [m].
         params: The env's reward weights.
         gamma: The learner's discount, in ``(0, 1]``.
+
+    Returns:
+        The correction, dimensionless like the reward, ``>= 0``.
     """
     distance = float(goal_distance(observation["achieved_goal"][None], observation["desired_goal"][None])[0])
     short = float(shortfall(np.array([min_clearance]), params.safety_margin)[0])
     return (1.0 - gamma) * (distance / params.distance_scale + params.clearance_weight * short)
+
+
+def _shape(
+    step: tuple[Any, SupportsFloat, bool, bool, dict[str, Any]], params: RewardParams, gamma: float
+) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+    observation, reward, terminated, truncated, info = step
+    if params.reward_type == "dense":
+        reward = float(reward) + shaping_correction(observation, info["min_clearance"], params, gamma)
+    return observation, reward, terminated, truncated, info
 
 
 def _check_env_and_gamma(wrapper: str, env: gym.Env[Any, Any], gamma: float) -> RewardParams:
@@ -86,15 +102,20 @@ class DiscountedShaping(gym.Wrapper[Any, Any, Any, Any]):
         self.params = _check_env_and_gamma(type(self).__name__, env, self.gamma)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        observation, reward, terminated, truncated, info = self.env.step(action)
-        if self.params.reward_type == "dense":
-            reward = float(reward) + shaping_correction(observation, info["min_clearance"], self.params, self.gamma)
-        return observation, reward, terminated, truncated, info
+        return _shape(self.env.step(action), self.params, self.gamma)
 
 
 class TowardGoalDiscountedShaping(EndEffectorShapeTowardGoal):
     """:class:`~gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal` whose reward is shaped as
-    :class:`DiscountedShaping` shapes it at :data:`CONFIG_GAMMA`: one class, for a config's ``env_wrapper``."""
+    :class:`DiscountedShaping` shapes it at :data:`CONFIG_GAMMA`: one class, for a config's ``env_wrapper``.
+
+    Args:
+        env: A :class:`~gym_newtonpf.reach_env.ReachEnv`, possibly wrapped.
+
+    Raises:
+        ValueError: If ``env`` is not one of ours (raised by
+            :class:`~gym_newtonpf.end_effector_action.EndEffectorAction`, which comes first).
+    """
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
         super().__init__(env)
@@ -102,7 +123,4 @@ class TowardGoalDiscountedShaping(EndEffectorShapeTowardGoal):
         self.params = _check_env_and_gamma(type(self).__name__, env, self.gamma)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        observation, reward, terminated, truncated, info = super().step(action)
-        if self.params.reward_type == "dense":
-            reward = float(reward) + shaping_correction(observation, info["min_clearance"], self.params, self.gamma)
-        return observation, reward, terminated, truncated, info
+        return _shape(super().step(action), self.params, self.gamma)

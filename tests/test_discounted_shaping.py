@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import gym_newtonpf  # noqa: F401  (registers the ids)
+from agents.zoo_config import config_path, read_entry
 from gym_newtonpf.discounted_shaping import CONFIG_GAMMA, DiscountedShaping, TowardGoalDiscountedShaping
 from gym_newtonpf.end_effector_action import EndEffectorShapeTowardGoal
 from gym_newtonpf.reward import shortfall
@@ -23,12 +24,14 @@ def _potential(env: gym.Env, info: dict) -> float:
 
 
 @pytest.mark.parametrize("gamma", [0.9, 0.99])
-def test_the_shaped_return_telescopes_to_the_potential_difference(gamma: float) -> None:
+@pytest.mark.parametrize(("seed", "succeeds"), [(900_000, False), (900_003, True)])
+def test_the_shaped_return_telescopes_to_the_potential_difference(gamma: float, seed: int, succeeds: bool) -> None:
     """Ng et al.'s property: sum_t gamma^t (gamma Phi_{t+1} - Phi_t) = gamma^T Phi_T - Phi_0, bonus and penalty aside."""
-    # The tip script behind the filter presses an obstacle at the filter's 5 mm, inside the 2 cm margin, so both
-    # the distance and the clearance parts of the potential move.
+    # The tip script behind the filter: on scene 900,000 it presses an obstacle at the filter's 5 mm, inside the
+    # 2 cm margin, for most of the 200 ticks looked at, so both parts of the potential move; on 900,003 it reaches the goal
+    # with a link inside the margin, so the last step holds the bonus and a terminal potential that is not 0.
     env = DiscountedShaping(EndEffectorShapeTowardGoal(SafetyFilter(gym.make(EASY))), gamma)
-    _, info = env.reset(seed=900_000)
+    _, info = env.reset(seed=seed)
     phi = _potential(env, info)
     phi_0, discounted, discount = phi, 0.0, 1.0
     terminated = truncated = False
@@ -42,15 +45,20 @@ def test_the_shaped_return_telescopes_to_the_potential_difference(gamma: float) 
         phi = _potential(env, info)
         in_margin += info["min_clearance"] < params.safety_margin
         steps += 1
-    assert steps > 10 and in_margin > 10
-    # Without the correction the env's own terms would miss by (1 - gamma) * sum_t gamma^t (d_t / L + w_c s_t),
-    # over 1e-3 here; the env measures d from the same float32 goals, so only rounding is left.
+    assert steps > 10 and in_margin > 0
+    assert terminated == succeeds and info["is_success"] == succeeds
+    if succeeds:
+        assert info["min_clearance"] < env.params.safety_margin
+    # Without the correction the env's own terms would miss by (1 - gamma) * sum_t gamma^t (d_t / L + w_c s_t):
+    # by tenths without the distance part, by hundredths without the clearance part. The env measures d from the
+    # same float32 goals, so only rounding is left.
     assert discounted == pytest.approx(discount * phi - phi_0, abs=1e-9)
     env.close()
 
 
 def test_the_config_class_is_the_goal_script_with_the_shaping_at_the_configs_gamma() -> None:
-    assert CONFIG_GAMMA == 0.99
+    for env_id in ("NewtonPF/PlanarReach-v1", EASY, "NewtonPF/PlanarReachHard-v1"):
+        assert read_entry(config_path("ppo_ee_goal"), env_id)["gamma"] == CONFIG_GAMMA
     composed = DiscountedShaping(EndEffectorShapeTowardGoal(gym.make(EASY)), CONFIG_GAMMA)
     single = TowardGoalDiscountedShaping(gym.make(EASY))
     plain = EndEffectorShapeTowardGoal(gym.make(EASY))
@@ -59,13 +67,17 @@ def test_the_config_class_is_the_goal_script_with_the_shaping_at_the_configs_gam
     rng = np.random.default_rng(1)
     for _ in range(20):
         action = rng.uniform(-1, 1, 6).astype(np.float32)
-        a, ra, *_ = composed.step(action)
-        b, rb, *_ = single.step(action)
-        c, rc, *_ = plain.step(action)
+        a, ra, *ends_a, info_a = composed.step(action)
+        b, rb, *ends_b, info_b = single.step(action)
+        c, rc, *ends_c, info_c = plain.step(action)
         assert ra == rb
         assert rb > rc  # the correction is >= 0, and > 0 while the tip is away from the goal
-        np.testing.assert_array_equal(a["observation"], b["observation"])
-        np.testing.assert_array_equal(b["observation"], c["observation"])
+        assert ends_a == ends_b == ends_c
+        for key in ("observation", "achieved_goal", "desired_goal"):
+            np.testing.assert_array_equal(a[key], b[key])
+            np.testing.assert_array_equal(b[key], c[key])
+        for key in ("is_success", "collision", "min_clearance", "distance_to_goal"):
+            assert info_a[key] == info_b[key] == info_c[key]
     for env in (composed, single, plain):
         env.close()
 
@@ -83,6 +95,8 @@ def test_a_sparse_reward_passes_unchanged() -> None:
 
 
 def test_bad_gamma_and_another_env_are_refused() -> None:
+    with pytest.raises(ValueError, match="needs a gym_newtonpf ReachEnv"):
+        TowardGoalDiscountedShaping(gym.make("Pendulum-v1"))
     with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\], got 1.5"):
         DiscountedShaping(gym.make(EASY), 1.5)
     with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\], got 0.0"):
