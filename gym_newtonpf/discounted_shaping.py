@@ -41,9 +41,10 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from controllers._validation import check_in_range
 from gym_newtonpf.end_effector_action import EndEffectorShapeTowardGoal
 from gym_newtonpf.reach_env import ReachEnv
-from gym_newtonpf.reward import RewardParams, goal_distance, shortfall
+from gym_newtonpf.reward import RewardParams, point_distance, shortfall
 
 #: The learner's discount that :class:`TowardGoalDiscountedShaping` assumes (``ppo_ee_goal.yml``'s ``gamma``).
 CONFIG_GAMMA = 0.99
@@ -61,8 +62,8 @@ def shaping_correction(observation: dict[str, Any], min_clearance: float, params
     Returns:
         The correction, dimensionless like the reward, ``>= 0``.
     """
-    distance = float(goal_distance(observation["achieved_goal"][None], observation["desired_goal"][None])[0])
-    short = float(shortfall(np.array([min_clearance]), params.safety_margin)[0])
+    distance = point_distance(observation["achieved_goal"], observation["desired_goal"])
+    short = float(shortfall(np.float64(min_clearance), params.safety_margin))
     return (1.0 - gamma) * (distance / params.distance_scale + params.clearance_weight * short)
 
 
@@ -79,8 +80,7 @@ def _check_env_and_gamma(wrapper: str, env: gym.Env[Any, Any], gamma: float) -> 
     base = env.unwrapped
     if not isinstance(base, ReachEnv):
         raise TypeError(f"{wrapper} wraps a gym_newtonpf ReachEnv, got {type(base).__name__}")
-    if not 0.0 < gamma <= 1.0:
-        raise ValueError(f"gamma must be in (0, 1], got {gamma}")
+    check_in_range("gamma", gamma, 0.0, 1.0, low_open=True)
     return base.reward_params
 
 
@@ -98,8 +98,8 @@ class DiscountedShaping(gym.Wrapper[Any, Any, Any, Any]):
 
     def __init__(self, env: gym.Env[Any, Any], gamma: float) -> None:
         super().__init__(env)
+        self.params = _check_env_and_gamma(type(self).__name__, env, gamma)
         self.gamma = float(gamma)
-        self.params = _check_env_and_gamma(type(self).__name__, env, self.gamma)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         return _shape(self.env.step(action), self.params, self.gamma)

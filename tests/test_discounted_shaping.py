@@ -97,9 +97,9 @@ def test_a_sparse_reward_passes_unchanged() -> None:
 def test_bad_gamma_and_another_env_are_refused() -> None:
     with pytest.raises(ValueError, match="needs a gym_newtonpf ReachEnv"):
         TowardGoalDiscountedShaping(gym.make("Pendulum-v1"))
-    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\], got 1.5"):
+    with pytest.raises(ValueError, match=r"gamma must lie in \(0.0, 1.0\], got 1.5"):
         DiscountedShaping(gym.make(EASY), 1.5)
-    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\], got 0.0"):
+    with pytest.raises(ValueError, match=r"gamma must lie in \(0.0, 1.0\], got 0.0"):
         DiscountedShaping(gym.make(EASY), 0.0)
     with pytest.raises(TypeError, match="DiscountedShaping wraps a gym_newtonpf ReachEnv, got"):
         DiscountedShaping(gym.make("Pendulum-v1"), 0.99)
