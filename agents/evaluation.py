@@ -54,6 +54,7 @@ from tqdm.auto import tqdm
 
 import gym_newtonpf  # (registers the ids)
 from agents.statistics import wilson_interval
+from agents.zoo_config import WrapperSpec, apply_wrappers
 from controllers._validation import check_positive_int
 from controllers.potentials.params import PotentialParams
 from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
@@ -292,7 +293,7 @@ def evaluate(
         "safety_filter": bool(safety_filter),
         "security_distance": SECURITY_DISTANCE if safety_filter else None,
     }
-    wrapper: str | None = None
+    wrapper: WrapperSpec = None
     if agent is not None:
         from agents.loading import read_agent_card
 
@@ -357,23 +358,26 @@ def evaluate(
 
 
 def wrap_env(
-    env: gym.Env[Any, Any], wrapper: str | None, safety_filter: bool, intervention_penalty: float = 0.0
+    env: gym.Env[Any, Any], wrapper: WrapperSpec, safety_filter: bool, intervention_penalty: float = 0.0
 ) -> gym.Env[Any, Any]:
-    """``env`` inside the safety filter, if asked, and then ``wrapper`` (a dotted class name), as training wraps it.
+    """``env`` inside the safety filter, if asked, and then the wrappers ``wrapper`` names, as training wraps it.
 
-    The filter judges the joint action the env takes, so it goes inside a wrapper that maps the agent's action to
-    another (end-effector displacements, a residual on the expert's action); observation wrappers commute with it.
-    ``intervention_penalty`` is the filter's (:class:`~gym_newtonpf.safety_filter.SafetyFilter`), for training only.
+    ``wrapper`` is a config's ``env_wrapper`` (:data:`~agents.zoo_config.WrapperSpec`: a dotted class name, one
+    with its keyword arguments, or a list of those, the first innermost). The filter judges the joint action the
+    env takes, so it goes inside a wrapper that maps the agent's action to another (end-effector displacements, a
+    residual on the expert's action); observation wrappers commute with it. ``intervention_penalty`` is the
+    filter's (:class:`~gym_newtonpf.safety_filter.SafetyFilter`), for training only.
+
+    Raises:
+        ValueError: If the penalty comes without the filter, or ``wrapper`` is malformed or names a class that
+            does not import or does not take its keyword arguments.
     """
     if intervention_penalty and not safety_filter:
         raise ValueError(f"intervention_penalty {intervention_penalty} needs the safety filter, which it penalises")
     if safety_filter:
         env = SafetyFilter(env, intervention_penalty=intervention_penalty)
-    if wrapper is not None:
-        from agents.zoo_config import load_class
-
-        env = load_class(wrapper)(env)
-    return env
+    wrapped: gym.Env[Any, Any] = apply_wrappers(env, wrapper)
+    return wrapped
 
 
 def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:

@@ -21,6 +21,8 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from agents.zoo_config import WrapperSpec
+
 #: The algorithms an agent may come from, by name; their classes are imported on use (torch is an extra).
 ALGORITHMS = ("ppo", "sac", "td3")
 #: The shipped agents, one folder each: model.zip, agent.json, MODEL_CARD.md.
@@ -29,9 +31,10 @@ AGENT_CARD = "agent.json"
 
 
 def write_agent_card(
-    folder: Path, algorithm: str, env_id: str, env_wrapper: str | None, env_kwargs: dict[str, Any] | None = None
+    folder: Path, algorithm: str, env_id: str, env_wrapper: WrapperSpec, env_kwargs: dict[str, Any] | None = None
 ) -> Path:
-    """Write ``folder/agent.json``: what an evaluator needs beyond the zip (the env's kwargs and wrapper)."""
+    """Write ``folder/agent.json``: what an evaluator needs beyond the zip (the env's kwargs and wrappers, the latter
+    as the config writes them, :data:`~agents.zoo_config.WrapperSpec`)."""
     path = folder / AGENT_CARD
     card = {"algorithm": algorithm, "env_id": env_id, "env_wrapper": env_wrapper, "env_kwargs": dict(env_kwargs or {})}
     path.write_text(json.dumps(card, indent=2) + "\n")

@@ -39,6 +39,7 @@ generator.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import platform
@@ -57,8 +58,10 @@ import numpy as np
 from agents.evaluation import make_env, run_episode, summarise, wrap_env
 from agents.loading import AGENT_CARD, write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
-from agents.zoo_config import ZooHyperparams, config_path, read_entry, resolve
+from agents.zoo_config import WrapperSpec, ZooHyperparams, config_path, load_class, read_entry, resolve, wrapper_chain
 from controllers._validation import check_non_negative, check_positive_int
+from gym_newtonpf.discounted_shaping import DiscountedShaping
+from gym_newtonpf.residual import ResidualAction
 from gym_newtonpf.reverse_starts import ReverseStarts
 from gym_newtonpf.safety_filter import SECURITY_DISTANCE
 
@@ -187,6 +190,7 @@ def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
     path = spec.config if spec.config is not None else config_path(SB3_RUNS[spec.algo][1])
     entry = read_entry(path, spec.env_id)
     hyper = resolve(entry)
+    check_shaping_discount(hyper, SB3_RUNS[spec.algo][0])
     steps = spec.steps if spec.steps is not None else hyper.n_timesteps
     n_envs = spec.n_envs if spec.n_envs is not None else hyper.n_envs
     eval_freq = spec.eval_freq if spec.eval_freq is not None else max(1, steps // 20)
@@ -211,6 +215,38 @@ def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
         "filter_penalty": spec.filter_penalty or None,
     }
     return hyper, document
+
+
+def wrappers_of_class(spec: WrapperSpec, cls: type) -> list[dict[str, Any]]:
+    """The keyword arguments of each wrapper in ``spec`` that is ``cls`` or a subclass of it."""
+    found = []
+    for name, kwargs in wrapper_chain(spec):
+        wrapper = load_class(name)
+        if isinstance(wrapper, type) and issubclass(wrapper, cls):
+            found.append(kwargs)
+    return found
+
+
+def check_shaping_discount(hyper: ZooHyperparams, algorithm: str) -> None:
+    """Refuse a :class:`~gym_newtonpf.discounted_shaping.DiscountedShaping` whose ``gamma`` is not the learner's.
+
+    Its shaping is potential-based at its own ``gamma`` only, so a config that gives the learner another
+    discount (or leaves it at the algorithm's default) trains on a reward that is not what the wrapper promises.
+
+    Raises:
+        ValueError: Naming both discounts.
+    """
+    for kwargs in wrappers_of_class(hyper.env_wrapper, DiscountedShaping):
+        if "gamma" not in kwargs:
+            continue  # apply_wrappers refuses a missing gamma, naming the parameters, when the env is made
+        learner = hyper.model_kwargs.get("gamma")
+        if learner is None:
+            learner = inspect.signature(_algorithm_class(algorithm)).parameters["gamma"].default
+        if kwargs["gamma"] != learner:
+            raise ValueError(
+                f"DiscountedShaping's gamma {kwargs['gamma']!r} differs from the learner's gamma {learner!r}: the shaping "
+                "is potential-based only at the learner's discount; give both the same"
+            )
 
 
 def _write_json(path: Path, document: Any) -> None:
@@ -269,7 +305,7 @@ def save_model(model: Any, path: Path) -> None:
 def make_training_env(
     env_id: str,
     env_kwargs: dict[str, Any],
-    wrapper: str | None,
+    wrapper: WrapperSpec,
     safety_filter: bool,
     reverse_starts: float = 0.0,
     filter_penalty: float = 0.0,
@@ -341,10 +377,6 @@ def _validation_callback(run: Run) -> Any:
             return True
 
     return ValidateAndCheckpoint()
-
-
-#: The ``env_wrapper`` that makes a run a residual policy on the Newton expert.
-RESIDUAL_WRAPPER = "gym_newtonpf.residual.ResidualAction"
 
 
 def zero_final_action_layer(model: Any) -> None:
@@ -481,7 +513,7 @@ class Run:
         model = algorithm(
             policy, env, seed=self.spec.seed, device="cpu", tensorboard_log=str(self.out / "tensorboard"), verbose=0, **kwargs
         )
-        if self.spec.init is None and self.hyper.env_wrapper == RESIDUAL_WRAPPER:
+        if self.spec.init is None and wrappers_of_class(self.hyper.env_wrapper, ResidualAction):
             zero_final_action_layer(model)
         if self.spec.init is not None:
             start = algorithm.load(self.spec.init, device="cpu")

@@ -11,7 +11,8 @@ The zoo's conventions kept here: ``n_timesteps``, ``n_envs``, ``policy``
 (``MultiInputPolicy``, since the observation is a ``Dict``), schedules written
 ``lin_<initial value>``, ``train_freq`` as a list, ``policy_kwargs``,
 ``replay_buffer_class`` and ``replay_buffer_kwargs`` as Python expressions in a
-string, ``env_kwargs``, and ``env_wrapper`` as a dotted class name. Anything
+string, ``env_kwargs``, and ``env_wrapper`` as the zoo writes it (:data:`WrapperSpec`: a dotted
+class name, a one-key mapping from one to its keyword arguments, or a list of those). Anything
 else is passed to the algorithm's constructor. ``normalize`` (VecNormalize) is
 the one zoo key :func:`resolve` refuses: a normalised agent would need its
 statistics beside it wherever it is scored.
@@ -20,15 +21,23 @@ statistics beside it wherever it is scored.
 from __future__ import annotations
 
 import importlib
+import inspect
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 #: Where the shipped hyperparameter files live.
 CONFIG_DIR = Path(__file__).parent / "configs"
 
 #: Keys the zoo handles itself, not passed to the algorithm.
 _RUN_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "env_wrapper")
+
+#: A config's ``env_wrapper``, in rl-baselines3-zoo's forms: a dotted class name, a one-key mapping from a
+#: dotted name to its keyword arguments, or a list of those, applied in order (the first wraps the env itself);
+#: ``None`` for none. For example ``[gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal,
+#: {gym_newtonpf.discounted_shaping.DiscountedShaping: {gamma: 0.99}}]``. It is kept as written (plain
+#: strings, lists and mappings), so that a run's ``config.json`` and agent card hold it as JSON.
+WrapperSpec: TypeAlias = str | dict[str, dict[str, Any]] | list[str | dict[str, dict[str, Any]]] | None
 
 
 @dataclass(frozen=True)
@@ -39,7 +48,7 @@ class ZooHyperparams:
         n_timesteps: Total env steps (all envs together) the file asks for.
         n_envs: Parallel environments.
         env_kwargs: Keyword arguments for ``gym.make``.
-        env_wrapper: Dotted name of a ``gym.Wrapper`` applied to each env, or ``None``.
+        env_wrapper: The wrappers applied to each env (:data:`WrapperSpec`), as the file writes them.
         model_kwargs: Everything else, ready for the algorithm's constructor
             (``policy`` included; strings already evaluated).
         raw: The entry as the file has it, for the run's saved config.
@@ -48,7 +57,7 @@ class ZooHyperparams:
     n_timesteps: int
     n_envs: int
     env_kwargs: dict[str, Any]
-    env_wrapper: str | None
+    env_wrapper: WrapperSpec
     model_kwargs: dict[str, Any]
     raw: dict[str, Any] = field(repr=False)
 
@@ -128,6 +137,56 @@ def load_class(dotted: str) -> Any:
         raise ValueError(f"cannot import {dotted!r} ({error})") from error
 
 
+def wrapper_chain(spec: WrapperSpec) -> list[tuple[str, dict[str, Any]]]:
+    """The wrappers that ``spec`` names, innermost first, each with its keyword arguments (``[]`` for ``None``).
+
+    Raises:
+        ValueError: If ``spec`` is not of a :data:`WrapperSpec` form, naming the part that is not.
+    """
+    if spec is None:
+        return []
+    chain = []
+    for item in spec if isinstance(spec, list) else [spec]:
+        name: object
+        kwargs: object
+        if isinstance(item, str):
+            name, kwargs = item, {}
+        elif isinstance(item, dict) and len(item) == 1:
+            ((name, kwargs),) = item.items()
+        else:
+            raise ValueError(
+                f"env_wrapper: each wrapper is a dotted class name or a one-key mapping {{name: {{keyword: value}}}}, "
+                f"got {item!r}"
+            )
+        if not isinstance(name, str) or not name.rpartition(".")[0]:
+            raise ValueError(f"env_wrapper: expected a dotted name package.module.Class, got {name!r}")
+        # The zoo calls Class(env, **kwargs): anything but a mapping of names (a bare "Class:" in YAML is None)
+        # would fail there, so it is refused here too, and the file stays one that both trainers run.
+        if not isinstance(kwargs, dict) or not all(isinstance(key, str) for key in kwargs):
+            raise ValueError(f"env_wrapper: the keyword arguments of {name} must be a mapping of names, got {kwargs!r}")
+        chain.append((name, dict(kwargs)))
+    return chain
+
+
+def apply_wrappers(env: Any, spec: WrapperSpec) -> Any:
+    """``env`` inside every wrapper ``spec`` names, in order, as the zoo's trainer applies them.
+
+    Raises:
+        ValueError: If ``spec`` is malformed, a class does not import, or its keyword arguments do not fit the
+            class (naming its parameters).
+    """
+    for name, kwargs in wrapper_chain(spec):
+        wrapper = load_class(name)
+        signature = inspect.signature(wrapper)
+        try:
+            signature.bind(env, **kwargs)
+        except TypeError as error:
+            message = f"env_wrapper {name}(env, **{kwargs!r}) does not fit its parameters {signature} ({error})"
+            raise ValueError(message) from error
+        env = wrapper(env, **kwargs)
+    return env
+
+
 def resolve(entry: dict[str, Any]) -> ZooHyperparams:
     """The zoo entry ``entry`` as Python objects (:class:`ZooHyperparams`).
 
@@ -156,6 +215,5 @@ def resolve(entry: dict[str, Any]) -> ZooHyperparams:
     if not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
     wrapper = entry.get("env_wrapper")
-    if wrapper is not None and not isinstance(wrapper, str):
-        raise ValueError(f"env_wrapper must be one dotted class name, got {wrapper!r}")
+    wrapper_chain(wrapper)  # refused here, before any run starts, rather than when the first env is made
     return ZooHyperparams(int(float(entry["n_timesteps"])), n_envs, dict(env_kwargs), wrapper, model_kwargs, dict(entry))

@@ -27,11 +27,15 @@ not comparable with the env's. Dense rewards only; a sparse env passes through u
 :math:`d_t` comes from the observation's ``achieved_goal`` and ``desired_goal`` (float32, as the learner
 sees them) and :math:`s_t` from ``info["min_clearance"]``.
 
-A config names a wrapper class without arguments, so :class:`TowardGoalDiscountedShaping` is
-:class:`~gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal` with this shaping at
-:data:`CONFIG_GAMMA`, the discount of ``agents/configs/ppo_ee_goal.yml``:
-``env_wrapper: gym_newtonpf.discounted_shaping.TowardGoalDiscountedShaping`` (a test holds the two
-equal). Give the learner the same discount, or the shaping is not potential-based at it.
+A config gives it its discount as a keyword argument, after the action wrapper it shapes, in
+rl-baselines3-zoo's list form (the first wraps the env itself)::
+
+    env_wrapper:
+      - gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal
+      - gym_newtonpf.discounted_shaping.DiscountedShaping: {gamma: 0.99}
+
+Give the learner the same discount, or the shaping is not potential-based at it: ``newtonpf train`` refuses a
+config whose ``gamma`` (or the algorithm's default) differs from the wrapper's.
 """
 
 from __future__ import annotations
@@ -42,12 +46,8 @@ import gymnasium as gym
 import numpy as np
 
 from controllers._validation import check_in_range
-from gym_newtonpf.end_effector_action import EndEffectorShapeTowardGoal
 from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.reward import RewardParams, point_distance, shortfall
-
-#: The learner's discount that :class:`TowardGoalDiscountedShaping` assumes (``ppo_ee_goal.yml``'s ``gamma``).
-CONFIG_GAMMA = 0.99
 
 
 def shaping_correction(observation: dict[str, Any], min_clearance: float, params: RewardParams, gamma: float) -> float:
@@ -67,23 +67,6 @@ def shaping_correction(observation: dict[str, Any], min_clearance: float, params
     return (1.0 - gamma) * (distance / params.distance_scale + params.clearance_weight * short)
 
 
-def _shape(
-    step: tuple[Any, SupportsFloat, bool, bool, dict[str, Any]], params: RewardParams, gamma: float
-) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-    observation, reward, terminated, truncated, info = step
-    if params.reward_type == "dense":
-        reward = float(reward) + shaping_correction(observation, info["min_clearance"], params, gamma)
-    return observation, reward, terminated, truncated, info
-
-
-def _check_env_and_gamma(wrapper: str, env: gym.Env[Any, Any], gamma: float) -> RewardParams:
-    base = env.unwrapped
-    if not isinstance(base, ReachEnv):
-        raise TypeError(f"{wrapper} wraps a gym_newtonpf ReachEnv, got {type(base).__name__}")
-    check_in_range("gamma", gamma, 0.0, 1.0, low_open=True)
-    return base.reward_params
-
-
 class DiscountedShaping(gym.Wrapper[Any, Any, Any, Any]):
     """Add :func:`shaping_correction` to every dense reward (module docstring).
 
@@ -98,29 +81,15 @@ class DiscountedShaping(gym.Wrapper[Any, Any, Any, Any]):
 
     def __init__(self, env: gym.Env[Any, Any], gamma: float) -> None:
         super().__init__(env)
-        self.params = _check_env_and_gamma(type(self).__name__, env, gamma)
+        base = env.unwrapped
+        if not isinstance(base, ReachEnv):
+            raise TypeError(f"DiscountedShaping wraps a gym_newtonpf ReachEnv, got {type(base).__name__}")
+        check_in_range("gamma", gamma, 0.0, 1.0, low_open=True)
+        self.params: RewardParams = base.reward_params
         self.gamma = float(gamma)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        return _shape(self.env.step(action), self.params, self.gamma)
-
-
-class TowardGoalDiscountedShaping(EndEffectorShapeTowardGoal):
-    """:class:`~gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal` whose reward is shaped as
-    :class:`DiscountedShaping` shapes it at :data:`CONFIG_GAMMA`: one class, for a config's ``env_wrapper``.
-
-    Args:
-        env: A :class:`~gym_newtonpf.reach_env.ReachEnv`, possibly wrapped.
-
-    Raises:
-        ValueError: If ``env`` is not one of ours (raised by
-            :class:`~gym_newtonpf.end_effector_action.EndEffectorAction`, which comes first).
-    """
-
-    def __init__(self, env: gym.Env[Any, Any]) -> None:
-        super().__init__(env)
-        self.gamma = CONFIG_GAMMA
-        self.params = _check_env_and_gamma(type(self).__name__, env, self.gamma)
-
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        return _shape(super().step(action), self.params, self.gamma)
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        if self.params.reward_type == "dense":
+            reward = float(reward) + shaping_correction(observation, info["min_clearance"], self.params, self.gamma)
+        return observation, reward, terminated, truncated, info

@@ -45,8 +45,8 @@ where a singular value of :math:`J` is near :math:`\lambda`):
 then bounded per joint as above, the bend and the tip step together (so a large
 bend shortens the tip step). Still kinematics only: nothing in it knows
 where an obstacle is. :class:`EndEffectorShapeAction` is the same wrapper with
-:data:`DEFAULT_SHAPE_MODES` modes, for configs that name a wrapper class
-(``env_wrapper`` takes a dotted name and no arguments here).
+:data:`DEFAULT_SHAPE_MODES` modes, named so that a config can give it by its class alone
+(``env_wrapper: {gym_newtonpf.end_effector_action.EndEffectorAction: {shape_modes: 4}}`` is the same).
 
 **Toward the goal.** With ``toward_goal=True`` the agent's tip displacement is a
 correction to a script that heads straight for the goal: the requested displacement is

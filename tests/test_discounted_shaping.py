@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import gym_newtonpf  # noqa: F401  (registers the ids)
-from agents.zoo_config import config_path, read_entry
-from gym_newtonpf.discounted_shaping import CONFIG_GAMMA, DiscountedShaping, TowardGoalDiscountedShaping
+from agents.evaluation import wrap_env
+from gym_newtonpf.discounted_shaping import DiscountedShaping
 from gym_newtonpf.end_effector_action import EndEffectorShapeTowardGoal
 from gym_newtonpf.reward import shortfall
 from gym_newtonpf.safety_filter import SafetyFilter
@@ -56,19 +56,26 @@ def test_the_shaped_return_telescopes_to_the_potential_difference(gamma: float, 
     env.close()
 
 
-def test_the_config_class_is_the_goal_script_with_the_shaping_at_the_configs_gamma() -> None:
-    for env_id in ("NewtonPF/PlanarReach-v1", EASY, "NewtonPF/PlanarReachHard-v1"):
-        assert read_entry(config_path("ppo_ee_goal"), env_id)["gamma"] == CONFIG_GAMMA
-    composed = DiscountedShaping(EndEffectorShapeTowardGoal(gym.make(EASY)), CONFIG_GAMMA)
-    single = TowardGoalDiscountedShaping(gym.make(EASY))
-    plain = EndEffectorShapeTowardGoal(gym.make(EASY))
-    for env in (composed, single, plain):
+#: The shaping on the goal script, as a config writes it (rl-baselines3-zoo's list form).
+CONFIG_WRAPPERS = [
+    "gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal",
+    {"gym_newtonpf.discounted_shaping.DiscountedShaping": {"gamma": 0.99}},
+]
+
+
+def test_a_configs_wrapper_list_is_the_composed_wrappers() -> None:
+    composed = DiscountedShaping(EndEffectorShapeTowardGoal(SafetyFilter(gym.make(EASY))), 0.99)
+    listed = wrap_env(gym.make(EASY), CONFIG_WRAPPERS, safety_filter=True)
+    plain = EndEffectorShapeTowardGoal(SafetyFilter(gym.make(EASY)))
+    assert isinstance(listed, DiscountedShaping) and listed.gamma == 0.99
+    assert isinstance(listed.env, EndEffectorShapeTowardGoal) and isinstance(listed.env.env, SafetyFilter)
+    for env in (composed, listed, plain):
         env.reset(seed=5)
     rng = np.random.default_rng(1)
     for _ in range(20):
         action = rng.uniform(-1, 1, 6).astype(np.float32)
         a, ra, *ends_a, info_a = composed.step(action)
-        b, rb, *ends_b, info_b = single.step(action)
+        b, rb, *ends_b, info_b = listed.step(action)
         c, rc, *ends_c, info_c = plain.step(action)
         assert ra == rb
         assert rb > rc  # the correction is >= 0, and > 0 while the tip is away from the goal
@@ -78,7 +85,7 @@ def test_the_config_class_is_the_goal_script_with_the_shaping_at_the_configs_gam
             np.testing.assert_array_equal(b[key], c[key])
         for key in ("is_success", "collision", "min_clearance", "distance_to_goal"):
             assert info_a[key] == info_b[key] == info_c[key]
-    for env in (composed, single, plain):
+    for env in (composed, listed, plain):
         env.close()
 
 
@@ -95,8 +102,6 @@ def test_a_sparse_reward_passes_unchanged() -> None:
 
 
 def test_bad_gamma_and_another_env_are_refused() -> None:
-    with pytest.raises(ValueError, match="needs a gym_newtonpf ReachEnv"):
-        TowardGoalDiscountedShaping(gym.make("Pendulum-v1"))
     with pytest.raises(ValueError, match=r"gamma must lie in \(0.0, 1.0\], got 1.5"):
         DiscountedShaping(gym.make(EASY), 1.5)
     with pytest.raises(ValueError, match=r"gamma must lie in \(0.0, 1.0\], got 0.0"):

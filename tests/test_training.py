@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +17,7 @@ from agents.imitation import ImitationSpec
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_END, VALIDATION_SEED
 from agents.training import INIT_RUNS, SB3_RUNS, RunSpec, resolve_run, train, train_any
-from agents.zoo_config import CONFIG_DIR, read_entry, resolve
+from agents.zoo_config import CONFIG_DIR, apply_wrappers, read_entry, resolve, wrapper_chain
 from conftest import kill_when_checkpointed
 from gym_newtonpf import ENV_IDS
 
@@ -111,6 +112,98 @@ def test_bad_configs_and_specs_are_refused_with_a_clear_message(tmp_path: Path, 
     assert not (tmp_path / "waypoint").exists()
     schedule = resolve({"policy": "MultiInputPolicy", "n_timesteps": 10, "learning_rate": "lin_0.001"}).model_kwargs
     assert schedule["learning_rate"](1.0) == pytest.approx(1e-3) and schedule["learning_rate"](0.5) == pytest.approx(5e-4)
+
+
+SHAPING = "gym_newtonpf.discounted_shaping.DiscountedShaping"
+GOAL_SCRIPT = "gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal"
+
+
+def _stack(env: object) -> list[tuple[str, dict[str, object]]]:
+    """The wrappers around the env, outermost first, with the attributes our wrappers keep their arguments in."""
+    stack = []
+    while hasattr(env, "env"):
+        keys = ("gamma", "shape_modes", "toward_goal", "probability")
+        stack.append((type(env).__name__, {key: getattr(env, key) for key in keys if key in vars(env)}))
+        env = env.env
+    return stack
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        GOAL_SCRIPT,
+        {"gym_newtonpf.end_effector_action.EndEffectorAction": {"shape_modes": 2, "toward_goal": True}},
+        [GOAL_SCRIPT, {SHAPING: {"gamma": 0.9}}],
+        ["gym_newtonpf.scaled_observation.ScaledObservation", GOAL_SCRIPT],
+    ],
+)
+def test_env_wrapper_takes_the_zoos_forms_and_builds_what_the_zoo_builds(spec: object) -> None:
+    import gymnasium as gym
+    from rl_zoo3.utils import get_wrapper_class
+
+    ours = apply_wrappers(gym.make("NewtonPF/PlanarReachEasy-v1"), spec)
+    zoos = get_wrapper_class({"env_wrapper": spec})(gym.make("NewtonPF/PlanarReachEasy-v1"))
+    assert _stack(ours) == _stack(zoos)
+    assert len(_stack(ours)) > len(wrapper_chain(spec))  # ours on top of gymnasium's own wrappers
+    for env in (ours, zoos):
+        env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        action = rng.uniform(-1, 1, ours.action_space.shape).astype(np.float32)
+        a, b = ours.step(action), zoos.step(action)
+        assert a[1] == b[1] and a[2:4] == b[2:4]
+    for env in (ours, zoos):
+        env.close()
+
+
+def test_bad_env_wrappers_are_refused_naming_the_bad_part() -> None:
+    import gymnasium as gym
+
+    base = {"policy": "MultiInputPolicy", "n_timesteps": 10}
+    with pytest.raises(ValueError, match="each wrapper is a dotted class name or a one-key mapping"):
+        resolve({**base, "env_wrapper": [GOAL_SCRIPT, {SHAPING: {"gamma": 0.9}, GOAL_SCRIPT: {}}]})
+    with pytest.raises(ValueError, match=r"each wrapper is a dotted class name or a one-key mapping .*got 42"):
+        resolve({**base, "env_wrapper": 42})
+    with pytest.raises(ValueError, match=re.escape("expected a dotted name package.module.Class, got 'ScaledObservation'")):
+        resolve({**base, "env_wrapper": ["ScaledObservation"]})
+    with pytest.raises(ValueError, match=re.escape(f"the keyword arguments of {SHAPING} must be a mapping of names, got None")):
+        resolve({**base, "env_wrapper": [{SHAPING: None}]})  # YAML's bare "- Class:"
+    env = gym.make("NewtonPF/PlanarReachEasy-v1")
+    with pytest.raises(ValueError, match=re.escape(f"env_wrapper {SHAPING}(env, **{{'gama': 0.9}}) does not fit its parameters")):
+        apply_wrappers(env, {SHAPING: {"gama": 0.9}})
+    with pytest.raises(ValueError, match=re.escape("cannot import 'gym_newtonpf.nowhere.Wrapper'")):
+        apply_wrappers(env, "gym_newtonpf.nowhere.Wrapper")
+    env.close()
+
+
+@pytest.mark.parametrize(("learner", "shown"), [({"gamma": 0.995}, "0.995"), ({}, "0.99")])
+def test_a_shaping_wrapper_at_another_discount_than_the_learners_is_refused(
+    tmp_path: Path, learner: dict[str, float], shown: str
+) -> None:
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    entry = {**TINY["ppo"], **learner, "env_wrapper": [GOAL_SCRIPT, {SHAPING: {"gamma": 0.9}}]}
+    path = tmp_path / "c.yml"
+    path.write_text(yaml.safe_dump({env_id: entry}))
+    message = re.escape(f"DiscountedShaping's gamma 0.9 differs from the learner's gamma {shown}")
+    with pytest.raises(ValueError, match=message):
+        train(RunSpec("ppo_ee_goal", env_id, 0, tmp_path / "run", config=path), progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_smoke_a_run_through_a_wrapper_list_is_scored_through_the_same(tmp_path: Path) -> None:
+    from agents.evaluation import evaluate
+    from agents.loading import read_agent_card
+
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    wrappers = [GOAL_SCRIPT, {SHAPING: {"gamma": 0.9}}]
+    entry = {**TINY["ppo"], "gamma": 0.9, "policy_kwargs": "dict(net_arch=[32, 32])", "env_wrapper": wrappers}
+    path = tmp_path / "c.yml"
+    path.write_text(yaml.safe_dump({env_id: entry}))
+    out = tmp_path / "run"
+    train(RunSpec("ppo_ee_goal", env_id, 0, out, config=path, steps=128, eval_freq=128, eval_episodes=1), progress=False)
+    assert read_agent_card(str(out / "model.zip"))["env_wrapper"] == wrappers
+    summary = evaluate(env_id, "agent", 1, VALIDATION_SEED, progress=False, agent=str(out / "model.zip"))
+    assert summary["env_wrapper"] == wrappers and summary["episodes"] == 1
 
 
 @pytest.mark.parametrize("algo", [algo for algo in SB3_RUNS if algo not in INIT_RUNS])
