@@ -58,7 +58,7 @@ import numpy as np
 from agents.evaluation import make_env, run_episode, summarise, wrap_env
 from agents.loading import AGENT_CARD, write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
-from agents.zoo_config import WrapperSpec, ZooHyperparams, config_path, load_class, read_entry, resolve, wrapper_chain
+from agents.zoo_config import WrapperSpec, ZooHyperparams, check_wrappers, config_path, read_entry, resolve
 from controllers._validation import check_non_negative, check_positive_int
 from gym_newtonpf.discounted_shaping import DiscountedShaping
 from gym_newtonpf.residual import ResidualAction
@@ -218,13 +218,12 @@ def resolve_run(spec: RunSpec) -> tuple[ZooHyperparams, dict[str, Any]]:
 
 
 def wrappers_of_class(spec: WrapperSpec, cls: type) -> list[dict[str, Any]]:
-    """The keyword arguments of each wrapper in ``spec`` that is ``cls`` or a subclass of it."""
-    found = []
-    for name, kwargs in wrapper_chain(spec):
-        wrapper = load_class(name)
-        if isinstance(wrapper, type) and issubclass(wrapper, cls):
-            found.append(kwargs)
-    return found
+    """The keyword arguments of each wrapper in ``spec`` that is ``cls`` or a subclass of it.
+
+    Raises:
+        ValueError: If ``spec`` names a wrapper that :func:`~agents.zoo_config.check_wrappers` refuses.
+    """
+    return [kwargs for wrapper, kwargs in check_wrappers(spec) if isinstance(wrapper, type) and issubclass(wrapper, cls)]
 
 
 def check_shaping_discount(hyper: ZooHyperparams, algorithm: str) -> None:
@@ -237,8 +236,6 @@ def check_shaping_discount(hyper: ZooHyperparams, algorithm: str) -> None:
         ValueError: Naming both discounts.
     """
     for kwargs in wrappers_of_class(hyper.env_wrapper, DiscountedShaping):
-        if "gamma" not in kwargs:
-            continue  # apply_wrappers refuses a missing gamma, naming the parameters, when the env is made
         learner = hyper.model_kwargs.get("gamma")
         if learner is None:
             learner = inspect.signature(_algorithm_class(algorithm)).parameters["gamma"].default

@@ -36,7 +36,8 @@ _RUN_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "env_wrapper")
 #: dotted name to its keyword arguments, or a list of those, applied in order (the first wraps the env itself);
 #: ``None`` for none. For example ``[gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal,
 #: {gym_newtonpf.discounted_shaping.DiscountedShaping: {gamma: 0.99}}]``. It is kept as written (plain
-#: strings, lists and mappings), so that a run's ``config.json`` and agent card hold it as JSON.
+#: strings, lists and mappings), so that a run's ``config.json`` and agent card hold it as JSON; so a class
+#: object, which only the zoo's Python configs can give, is not taken.
 WrapperSpec: TypeAlias = str | dict[str, dict[str, Any]] | list[str | dict[str, dict[str, Any]]] | None
 
 
@@ -127,10 +128,14 @@ def _schedule(key: str, value: Any) -> Any:
 
 
 def load_class(dotted: str) -> Any:
-    """The object named ``package.module.Name``."""
-    module, _, name = dotted.rpartition(".")
-    if not module:
+    """The object named ``package.module.Name``.
+
+    Raises:
+        ValueError: If ``dotted`` is not such a name, or does not import.
+    """
+    if not isinstance(dotted, str) or not all(dotted.split(".")) or "." not in dotted:
         raise ValueError(f"expected a dotted name package.module.Class, got {dotted!r}")
+    module, _, name = dotted.rpartition(".")
     try:
         return getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError) as error:
@@ -158,7 +163,7 @@ def wrapper_chain(spec: WrapperSpec) -> list[tuple[str, dict[str, Any]]]:
                 f"env_wrapper: each wrapper is a dotted class name or a one-key mapping {{name: {{keyword: value}}}}, "
                 f"got {item!r}"
             )
-        if not isinstance(name, str) or not name.rpartition(".")[0]:
+        if not isinstance(name, str) or "." not in name or not all(name.split(".")):
             raise ValueError(f"env_wrapper: expected a dotted name package.module.Class, got {name!r}")
         # The zoo calls Class(env, **kwargs): anything but a mapping of names (a bare "Class:" in YAML is None)
         # would fail there, so it is refused here too, and the file stays one that both trainers run.
@@ -168,21 +173,51 @@ def wrapper_chain(spec: WrapperSpec) -> list[tuple[str, dict[str, Any]]]:
     return chain
 
 
-def apply_wrappers(env: Any, spec: WrapperSpec) -> Any:
-    """``env`` inside every wrapper ``spec`` names, in order, as the zoo's trainer applies them.
+def check_wrappers(spec: WrapperSpec) -> list[tuple[Any, dict[str, Any]]]:
+    """The classes that ``spec`` names, innermost first, each with the keyword arguments it will be called with.
+
+    Everything a config can get wrong about its wrappers is refused here, before a run writes anything:
+    the form, a class that does not import, and keyword arguments that do not fit the class.
+
+    Args:
+        spec: A config's ``env_wrapper`` (:data:`WrapperSpec`).
 
     Raises:
-        ValueError: If ``spec`` is malformed, a class does not import, or its keyword arguments do not fit the
-            class (naming its parameters).
+        ValueError: Naming the bad part, and for a bad keyword the class's parameters.
     """
+    checked = []
     for name, kwargs in wrapper_chain(spec):
         wrapper = load_class(name)
-        signature = inspect.signature(wrapper)
         try:
-            signature.bind(env, **kwargs)
+            signature = inspect.signature(wrapper)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"env_wrapper {name!r} is not a class that takes an env ({error})") from error
+        try:
+            signature.bind(None, **kwargs)  # None stands for the env, the one positional argument
         except TypeError as error:
-            message = f"env_wrapper {name}(env, **{kwargs!r}) does not fit its parameters {signature} ({error})"
-            raise ValueError(message) from error
+            parameters = ", ".join(list(signature.parameters)[1:]) or "nothing"
+            raise ValueError(
+                f"env_wrapper {name} cannot be called with the keyword arguments {kwargs!r} ({error}); beside the env it takes "
+                f"{parameters}"
+            ) from error
+        checked.append((wrapper, kwargs))
+    return checked
+
+
+def apply_wrappers(env: Any, spec: WrapperSpec) -> Any:
+    """``env`` inside every wrapper ``spec`` names, in order, as the zoo's ``get_wrapper_class`` applies them.
+
+    Args:
+        env: The env to wrap (a ``gym.Env``).
+        spec: A config's ``env_wrapper`` (:data:`WrapperSpec`).
+
+    Returns:
+        The outermost wrapper, or ``env`` itself for ``None`` or ``[]``.
+
+    Raises:
+        ValueError: As :func:`check_wrappers`.
+    """
+    for wrapper, kwargs in check_wrappers(spec):
         env = wrapper(env, **kwargs)
     return env
 
@@ -191,7 +226,8 @@ def resolve(entry: dict[str, Any]) -> ZooHyperparams:
     """The zoo entry ``entry`` as Python objects (:class:`ZooHyperparams`).
 
     Raises:
-        ValueError: For ``normalize``, a missing ``policy`` or a value the zoo would not accept.
+        ValueError: For ``normalize``, a missing ``policy``, a value the zoo would not accept, or a wrapper
+            :func:`check_wrappers` refuses.
     """
     if entry.get("normalize"):
         raise ValueError("normalize (VecNormalize) is not supported: the agent would need its statistics wherever it is scored")
@@ -215,5 +251,5 @@ def resolve(entry: dict[str, Any]) -> ZooHyperparams:
     if not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
     wrapper = entry.get("env_wrapper")
-    wrapper_chain(wrapper)  # refused here, before any run starts, rather than when the first env is made
+    check_wrappers(wrapper)  # refused here, before a run writes its folder, rather than when its first env is made
     return ZooHyperparams(int(float(entry["n_timesteps"])), n_envs, dict(env_kwargs), wrapper, model_kwargs, dict(entry))

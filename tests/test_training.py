@@ -168,12 +168,26 @@ def test_bad_env_wrappers_are_refused_naming_the_bad_part() -> None:
         resolve({**base, "env_wrapper": ["ScaledObservation"]})
     with pytest.raises(ValueError, match=re.escape(f"the keyword arguments of {SHAPING} must be a mapping of names, got None")):
         resolve({**base, "env_wrapper": [{SHAPING: None}]})  # YAML's bare "- Class:"
+    with pytest.raises(ValueError, match=re.escape("expected a dotted name package.module.Class, got '.end_effector_action.X'")):
+        resolve({**base, "env_wrapper": ".end_effector_action.X"})
+    with pytest.raises(ValueError, match=re.escape("env_wrapper 'math.pi' is not a class that takes an env")):
+        resolve({**base, "env_wrapper": "math.pi"})
     env = gym.make("NewtonPF/PlanarReachEasy-v1")
-    with pytest.raises(ValueError, match=re.escape(f"env_wrapper {SHAPING}(env, **{{'gama': 0.9}}) does not fit its parameters")):
+    bad_keyword = f"env_wrapper {SHAPING} cannot be called with the keyword arguments {{'gama': 0.9}}"
+    with pytest.raises(ValueError, match=re.escape(bad_keyword) + r".*beside the env it takes gamma$"):
         apply_wrappers(env, {SHAPING: {"gama": 0.9}})
     with pytest.raises(ValueError, match=re.escape("cannot import 'gym_newtonpf.nowhere.Wrapper'")):
         apply_wrappers(env, "gym_newtonpf.nowhere.Wrapper")
     env.close()
+
+
+def test_a_wrapper_without_its_arguments_is_refused_before_the_run_writes_anything(tmp_path: Path) -> None:
+    env_id = "NewtonPF/PlanarReachEasy-v1"
+    path = tmp_path / "c.yml"
+    path.write_text(yaml.safe_dump({env_id: {**TINY["ppo"], "env_wrapper": [GOAL_SCRIPT, SHAPING]}}))
+    with pytest.raises(ValueError, match=f"env_wrapper {re.escape(SHAPING)} cannot be called with the keyword arguments"):
+        train(RunSpec("ppo_ee_goal", env_id, 0, tmp_path / "run", config=path), progress=False)
+    assert not (tmp_path / "run").exists()  # so the corrected command is not refused as another run
 
 
 @pytest.mark.parametrize(("learner", "shown"), [({"gamma": 0.995}, "0.995"), ({}, "0.99")])
