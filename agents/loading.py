@@ -33,8 +33,11 @@ AGENT_CARD = "agent.json"
 def write_agent_card(
     folder: Path, algorithm: str, env_id: str, env_wrapper: WrapperSpec, env_kwargs: dict[str, Any] | None = None
 ) -> Path:
-    """Write ``folder/agent.json``: what an evaluator needs beyond the zip (the env's kwargs and wrappers, the latter
-    as the config writes them, :data:`~agents.zoo_config.WrapperSpec`)."""
+    """Write ``folder/agent.json``: what an evaluator needs beyond the zip.
+
+    That is the algorithm, the env id, its kwargs and its wrappers, the last as the config writes them
+    (:data:`~agents.zoo_config.WrapperSpec`).
+    """
     path = folder / AGENT_CARD
     card = {"algorithm": algorithm, "env_id": env_id, "env_wrapper": env_wrapper, "env_kwargs": dict(env_kwargs or {})}
     path.write_text(json.dumps(card, indent=2) + "\n")

@@ -229,8 +229,9 @@ def wrappers_of_class(spec: WrapperSpec, cls: type) -> list[dict[str, Any]]:
 def check_shaping_discount(hyper: ZooHyperparams, algorithm: str) -> None:
     """Refuse a :class:`~gym_newtonpf.discounted_shaping.DiscountedShaping` whose ``gamma`` is not the learner's.
 
-    Its shaping is potential-based at its own ``gamma`` only, so a config that gives the learner another
-    discount (or leaves it at the algorithm's default) trains on a reward that is not what the wrapper promises.
+    Its shaping is potential-based at its own ``gamma`` only, so a learner with another discount (the config's
+    ``gamma``, or the algorithm's default where it gives none) would train on a reward that is not what the
+    wrapper promises.
 
     Raises:
         ValueError: Naming both discounts.

@@ -163,7 +163,7 @@ def wrapper_chain(spec: WrapperSpec) -> list[tuple[str, dict[str, Any]]]:
                 f"env_wrapper: each wrapper is a dotted class name or a one-key mapping {{name: {{keyword: value}}}}, "
                 f"got {item!r}"
             )
-        if not isinstance(name, str) or "." not in name or not all(name.split(".")):
+        if not isinstance(name, str):  # its form is checked where it is loaded (load_class)
             raise ValueError(f"env_wrapper: expected a dotted name package.module.Class, got {name!r}")
         # The zoo calls Class(env, **kwargs): anything but a mapping of names (a bare "Class:" in YAML is None)
         # would fail there, so it is refused here too, and the file stays one that both trainers run.
@@ -181,6 +181,9 @@ def check_wrappers(spec: WrapperSpec) -> list[tuple[Any, dict[str, Any]]]:
 
     Args:
         spec: A config's ``env_wrapper`` (:data:`WrapperSpec`).
+
+    Returns:
+        ``(class, keyword arguments)`` for each wrapper, innermost first.
 
     Raises:
         ValueError: Naming the bad part, and for a bad keyword the class's parameters.
