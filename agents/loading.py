@@ -73,7 +73,8 @@ def read_agent_card(spec: str) -> dict[str, Any]:
     return dict(json.loads(card.read_text())) if card.is_file() else {}
 
 
-def _algorithm_class(name: str) -> Any:
+def algorithm_class(name: str) -> Any:
+    """The stable-baselines3 class of ``name``, one of ``"ppo"``, ``"sac"``, ``"td3"`` (the zip's algorithm)."""
     import stable_baselines3
 
     return {"ppo": stable_baselines3.PPO, "sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3}[name]
@@ -128,5 +129,5 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
         if env is None:
             raise ValueError("a waypoint agent acts through the Newton controller: load it with its env")
         return algorithm, load_waypoint_policy(path, env)
-    model = _algorithm_class(algorithm).load(path, env=env, device="cpu")
+    model = algorithm_class(algorithm).load(path, env=env, device="cpu")
     return algorithm, model

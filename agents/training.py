@@ -56,7 +56,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.evaluation import make_env, run_episode, summarise, wrap_env
-from agents.loading import AGENT_CARD, write_agent_card
+from agents.loading import AGENT_CARD, algorithm_class, write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
 from agents.zoo_config import WrapperSpec, ZooHyperparams, check_wrappers, config_path, read_entry, resolve
 from controllers._validation import check_non_negative, check_positive_int
@@ -103,12 +103,6 @@ VALIDATED_DIR = "validated"
 MAX_SEED = (TRAINING_SEEDS[1] - TRAINING_SEEDS[0]) // 1000 - 1
 #: Restarts a run may have before its env seeds would reach the next run seed's.
 MAX_RESTARTS = 1000 // 16 - 1
-
-
-def _algorithm_class(name: str) -> Any:
-    import stable_baselines3
-
-    return {"ppo": stable_baselines3.PPO, "sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3}[name]
 
 
 def library_versions() -> dict[str, str]:
@@ -239,7 +233,7 @@ def check_shaping_discount(hyper: ZooHyperparams, algorithm: str) -> None:
     for kwargs in wrappers_of_class(hyper.env_wrapper, DiscountedShaping):
         learner = hyper.model_kwargs.get("gamma")
         if learner is None:
-            learner = inspect.signature(_algorithm_class(algorithm)).parameters["gamma"].default
+            learner = inspect.signature(algorithm_class(algorithm)).parameters["gamma"].default
         if kwargs["gamma"] != learner:
             raise ValueError(
                 f"DiscountedShaping's gamma {kwargs['gamma']!r} differs from the learner's gamma {learner!r}: the shaping "
@@ -507,7 +501,7 @@ class Run:
             n_actions = env.action_space.shape[0]
             kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), float(noise_std) * np.ones(n_actions))
         policy = kwargs.pop("policy")
-        algorithm = _algorithm_class(self.document["algorithm"])
+        algorithm = algorithm_class(self.document["algorithm"])
         model = algorithm(
             policy, env, seed=self.spec.seed, device="cpu", tensorboard_log=str(self.out / "tensorboard"), verbose=0, **kwargs
         )
@@ -524,7 +518,7 @@ class Run:
         return model
 
     def _resume(self, env: Any) -> Any:
-        algorithm = _algorithm_class(self.document["algorithm"])
+        algorithm = algorithm_class(self.document["algorithm"])
         model = algorithm.load(
             self.checkpoint / "model.zip", env=env, device="cpu", tensorboard_log=str(self.out / "tensorboard")
         )

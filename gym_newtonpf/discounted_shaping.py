@@ -46,7 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 from controllers._validation import check_in_range
-from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reach_env import unwrapped_reach_env
 from gym_newtonpf.reward import RewardParams, point_distance, shortfall
 
 
@@ -81,9 +81,7 @@ class DiscountedShaping(gym.Wrapper[Any, Any, Any, Any]):
 
     def __init__(self, env: gym.Env[Any, Any], gamma: float) -> None:
         super().__init__(env)
-        base = env.unwrapped
-        if not isinstance(base, ReachEnv):
-            raise TypeError(f"DiscountedShaping wraps a gym_newtonpf ReachEnv, got {type(base).__name__}")
+        base = unwrapped_reach_env(env, "DiscountedShaping")
         check_in_range("gamma", gamma, 0.0, 1.0, low_open=True)
         self.params: RewardParams = base.reward_params
         self.gamma = float(gamma)

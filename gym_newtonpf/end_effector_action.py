@@ -77,7 +77,7 @@ from numpy.typing import NDArray
 
 from controllers._validation import check_positive
 from controllers.kinematics import compute_ee_jacobian, forward_kinematics
-from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
 
 #: Default :math:`\delta` [m]: 2 cm per tick (1.2 m/s at 60 Hz), the goal's tolerance, so a full step can overshoot
 #: it but a proportional one settles in it; an episode of 300 ticks can travel 6 m, twice the arm's reach.
@@ -100,7 +100,8 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
         toward_goal: Add the action's tip displacement to a straight step towards the goal (module docstring).
 
     Raises:
-        ValueError: If ``env`` is not one of ours or its arm is not planar, ``max_step`` or ``damping``
+        TypeError: If ``env`` is not one of ours.
+        ValueError: If ``env``'s arm is not planar, ``max_step`` or ``damping``
             is not positive, ``shape_modes`` is not an integer in ``[0, n]``, or ``toward_goal`` is not a bool.
     """
 
@@ -113,9 +114,7 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
         toward_goal: bool = False,
     ) -> None:
         super().__init__(env)
-        base = env.unwrapped
-        if not isinstance(base, ReachEnv):
-            raise ValueError(f"EndEffectorAction needs a gym_newtonpf ReachEnv, got {type(base).__name__}")
+        base = unwrapped_reach_env(env, "EndEffectorAction")
         if not base.chain.is_planar:
             raise ValueError("EndEffectorAction needs a planar arm (every joint about z)")
         self.max_step = check_positive("max_step", max_step)

@@ -562,3 +562,22 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             "previous_min_clearance": previous_clearance,
         }
         return observation, info
+
+
+def unwrapped_reach_env(env: gym.Env[Any, Any], wrapper: str) -> ReachEnv:
+    """The :class:`ReachEnv` under ``env``'s wrappers, for a wrapper that needs our env's model.
+
+    Args:
+        env: The env a wrapper is given, wrapped or not.
+        wrapper: The wrapper's name, for the message.
+
+    Returns:
+        ``env.unwrapped``.
+
+    Raises:
+        TypeError: If ``env.unwrapped`` is not a :class:`ReachEnv`.
+    """
+    base = env.unwrapped
+    if not isinstance(base, ReachEnv):
+        raise TypeError(f"{wrapper} wraps a gym_newtonpf ReachEnv, got {type(base).__name__}")
+    return base

@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 
 from controllers._validation import check_in_range, check_non_negative
 from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, reactive_labels
-from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
 from gym_newtonpf.safety_filter import SECURITY_DISTANCE, damper_scale
 
 #: A damper scale above ``1 - DAMPER_ROUNDING`` counts as 1: the float32 rounding of an action (about 6e-8), not a cut.
@@ -77,7 +77,8 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
             expert does (module docstring).
 
     Raises:
-        ValueError: If ``env`` is not a :class:`~gym_newtonpf.ReachEnv`, ``scale`` is out of range or
+        TypeError: If ``env`` is not a :class:`~gym_newtonpf.ReachEnv`.
+        ValueError: If ``scale`` is out of range or
             ``security_distance`` is negative.
     """
 
@@ -89,8 +90,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         security_distance: float = SECURITY_DISTANCE,
     ) -> None:
         super().__init__(env)
-        if not isinstance(env.unwrapped, ReachEnv):
-            raise ValueError(f"ResidualAction needs a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
+        unwrapped_reach_env(env, "ResidualAction")
         self.scale = check_in_range("scale", scale, 0.0, 2.0, low_open=True)
         self.gains = gains
         self.security_distance = check_non_negative("security_distance", security_distance)

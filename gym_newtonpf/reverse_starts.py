@@ -39,7 +39,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
 from gym_newtonpf.scene_sampler import goal_configuration
 
 #: Mixed into the reset seed, so that the starts' draws are not the env's own scene draws.
@@ -60,8 +60,7 @@ class ReverseStarts(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
 
     def __init__(self, env: gym.Env[Any, Any], probability: float = 0.5) -> None:
         super().__init__(env)
-        if not isinstance(env.unwrapped, ReachEnv):
-            raise TypeError(f"ReverseStarts wraps a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
+        unwrapped_reach_env(env, "ReverseStarts")
         if isinstance(probability, bool) or not isinstance(probability, Real) or not 0.0 <= probability <= 1.0:
             raise ValueError(f"probability must be a number in [0, 1], got {probability!r}")
         self.probability: float = float(probability)

@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 from controllers._validation import check_in_range, check_non_negative
 from controllers.damper import compute_damper_scale
 from gym_newtonpf.expert import DAMPER_FRACTION
-from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
 from gym_newtonpf.reward import PROGRESS_BOUND, RewardParams
 
 #: The filter's security distance :math:`d_s` [m] (:mod:`controllers.damper`): a policy that keeps pushing towards an
@@ -95,7 +95,8 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
             step (module docstring); 0, the default, leaves the rewards alone.
 
     Raises:
-        ValueError: If ``env`` is not one of ours, ``fraction`` is outside (0, 1],
+        TypeError: If ``env`` is not one of ours.
+        ValueError: If ``fraction`` is outside (0, 1],
             ``security_distance`` or ``intervention_penalty`` is negative, or the penalty could
             cost an episode of ``env``'s horizon as much as :func:`penalty_slack` (or the env has no horizon).
     """
@@ -108,8 +109,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         intervention_penalty: float = 0.0,
     ) -> None:
         super().__init__(env)
-        if not isinstance(env.unwrapped, ReachEnv):
-            raise ValueError(f"SafetyFilter needs a gym_newtonpf ReachEnv, got {type(env.unwrapped).__name__}")
+        base = unwrapped_reach_env(env, "SafetyFilter")
         self.fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
         self.security_distance = check_non_negative("security_distance", security_distance)
         self.intervention_penalty = check_non_negative("intervention_penalty", intervention_penalty)
@@ -117,7 +117,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
             horizon = env.spec.max_episode_steps if env.spec is not None else None
             if horizon is None:
                 raise ValueError("intervention_penalty needs an env with a horizon (max_episode_steps), to bound its total")
-            slack = penalty_slack(env.unwrapped.reward_params)
+            slack = penalty_slack(base.reward_params)
             if not self.intervention_penalty * horizon < slack:
                 raise ValueError(
                     f"intervention_penalty must be < {slack:.6g} / {horizon} steps = {slack / horizon:.6g} (beyond it a "

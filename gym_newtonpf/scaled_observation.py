@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from gym_newtonpf.reach_env import ReachEnv
+from gym_newtonpf.reach_env import unwrapped_reach_env
 
 
 class ScaledObservation(gym.ObservationWrapper[dict[str, Any], Any, dict[str, Any]]):
@@ -43,9 +43,7 @@ class ScaledObservation(gym.ObservationWrapper[dict[str, Any], Any, dict[str, An
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
         super().__init__(env)
-        base = env.unwrapped
-        if not isinstance(base, ReachEnv):
-            raise TypeError(f"ScaledObservation wraps a gym_newtonpf ReachEnv, got {type(base).__name__}")
+        base = unwrapped_reach_env(env, "ScaledObservation")
         n = base.chain.n_joints
         reach = float(base.chain.link_lengths.sum())
         self.scale: NDArray[np.float32] = np.concatenate(

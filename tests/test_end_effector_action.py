@@ -75,7 +75,7 @@ def test_bad_actions_and_parameters_raise_errors_that_name_them() -> None:
         EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), max_step=0.0)
     with pytest.raises(ValueError, match=r"damping must be > 0, got -1\.0"):
         EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), damping=-1)
-    with pytest.raises(ValueError, match="needs a gym_newtonpf ReachEnv"):
+    with pytest.raises(TypeError, match="EndEffectorAction wraps a gym_newtonpf ReachEnv, got"):
         EndEffectorAction(gym.make("Pendulum-v1"))
     env.close()
 

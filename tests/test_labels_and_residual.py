@@ -134,6 +134,8 @@ def test_a_residual_correction_changes_the_action_and_passes_the_damper() -> Non
         ResidualAction(gym.make("NewtonPF/PlanarReach-v1"), security_distance=-0.001)
     with pytest.raises(ValueError, match="action"):
         residual.step(np.full(15, 2.0, dtype=np.float32))
+    with pytest.raises(TypeError, match="ResidualAction wraps a gym_newtonpf ReachEnv, got CartPoleEnv"):
+        ResidualAction(gym.make("CartPole-v1"))
     plain.close()
     residual.close()
 

@@ -67,7 +67,7 @@ def test_the_filter_keeps_random_actions_out_of_the_obstacles() -> None:
 
 
 def test_the_filter_checks_what_it_wraps() -> None:
-    with pytest.raises(ValueError, match="SafetyFilter needs a gym_newtonpf ReachEnv, got CartPoleEnv"):
+    with pytest.raises(TypeError, match="SafetyFilter wraps a gym_newtonpf ReachEnv, got CartPoleEnv"):
         SafetyFilter(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="fraction"):
         SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"), fraction=0.0)
