@@ -74,7 +74,7 @@ def read_agent_card(spec: str) -> dict[str, Any]:
 
 
 def algorithm_class(name: str) -> Any:
-    """The stable-baselines3 class of ``name``, one of ``"ppo"``, ``"sac"``, ``"td3"`` (the zip's algorithm)."""
+    """The stable-baselines3 class of the algorithm ``name``: ``"ppo"``, ``"sac"`` or ``"td3"``."""
     import stable_baselines3
 
     return {"ppo": stable_baselines3.PPO, "sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3}[name]

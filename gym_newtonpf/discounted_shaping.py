@@ -81,7 +81,7 @@ class DiscountedShaping(gym.Wrapper[Any, Any, Any, Any]):
 
     def __init__(self, env: gym.Env[Any, Any], gamma: float) -> None:
         super().__init__(env)
-        base = unwrapped_reach_env(env, "DiscountedShaping")
+        base = unwrapped_reach_env(env, type(self).__name__)
         check_in_range("gamma", gamma, 0.0, 1.0, low_open=True)
         self.params: RewardParams = base.reward_params
         self.gamma = float(gamma)

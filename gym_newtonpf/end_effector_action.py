@@ -101,8 +101,8 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
 
     Raises:
         TypeError: If ``env`` is not one of ours.
-        ValueError: If ``env``'s arm is not planar, ``max_step`` or ``damping``
-            is not positive, ``shape_modes`` is not an integer in ``[0, n]``, or ``toward_goal`` is not a bool.
+        ValueError: If ``env``'s arm is not planar, ``max_step`` or ``damping`` is not positive, ``shape_modes``
+            is not an integer in ``[0, n]``, or ``toward_goal`` is not a bool.
     """
 
     def __init__(
@@ -114,7 +114,7 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
         toward_goal: bool = False,
     ) -> None:
         super().__init__(env)
-        base = unwrapped_reach_env(env, "EndEffectorAction")
+        base = unwrapped_reach_env(env, type(self).__name__)
         if not base.chain.is_planar:
             raise ValueError("EndEffectorAction needs a planar arm (every joint about z)")
         self.max_step = check_positive("max_step", max_step)

@@ -569,7 +569,7 @@ def unwrapped_reach_env(env: gym.Env[Any, Any], wrapper: str) -> ReachEnv:
 
     Args:
         env: The env a wrapper is given, wrapped or not.
-        wrapper: The wrapper's name, for the message.
+        wrapper: The wrapper's class name, for the message.
 
     Returns:
         ``env.unwrapped``.

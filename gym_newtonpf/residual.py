@@ -78,8 +78,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
 
     Raises:
         TypeError: If ``env`` is not a :class:`~gym_newtonpf.ReachEnv`.
-        ValueError: If ``scale`` is out of range or
-            ``security_distance`` is negative.
+        ValueError: If ``scale`` is out of range or ``security_distance`` is negative.
     """
 
     def __init__(
@@ -90,7 +89,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         security_distance: float = SECURITY_DISTANCE,
     ) -> None:
         super().__init__(env)
-        unwrapped_reach_env(env, "ResidualAction")
+        unwrapped_reach_env(env, type(self).__name__)
         self.scale = check_in_range("scale", scale, 0.0, 2.0, low_open=True)
         self.gains = gains
         self.security_distance = check_non_negative("security_distance", security_distance)

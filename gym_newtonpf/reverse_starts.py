@@ -60,7 +60,7 @@ class ReverseStarts(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
 
     def __init__(self, env: gym.Env[Any, Any], probability: float = 0.5) -> None:
         super().__init__(env)
-        unwrapped_reach_env(env, "ReverseStarts")
+        unwrapped_reach_env(env, type(self).__name__)
         if isinstance(probability, bool) or not isinstance(probability, Real) or not 0.0 <= probability <= 1.0:
             raise ValueError(f"probability must be a number in [0, 1], got {probability!r}")
         self.probability: float = float(probability)

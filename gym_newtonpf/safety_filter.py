@@ -96,9 +96,9 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
 
     Raises:
         TypeError: If ``env`` is not one of ours.
-        ValueError: If ``fraction`` is outside (0, 1],
-            ``security_distance`` or ``intervention_penalty`` is negative, or the penalty could
-            cost an episode of ``env``'s horizon as much as :func:`penalty_slack` (or the env has no horizon).
+        ValueError: If ``fraction`` is outside (0, 1], ``security_distance`` or ``intervention_penalty`` is
+            negative, or the penalty could cost an episode of ``env``'s horizon as much as :func:`penalty_slack`
+            (or the env has no horizon).
     """
 
     def __init__(
@@ -109,7 +109,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         intervention_penalty: float = 0.0,
     ) -> None:
         super().__init__(env)
-        base = unwrapped_reach_env(env, "SafetyFilter")
+        base = unwrapped_reach_env(env, type(self).__name__)
         self.fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
         self.security_distance = check_non_negative("security_distance", security_distance)
         self.intervention_penalty = check_non_negative("intervention_penalty", intervention_penalty)

@@ -43,7 +43,7 @@ class ScaledObservation(gym.ObservationWrapper[dict[str, Any], Any, dict[str, An
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
         super().__init__(env)
-        base = unwrapped_reach_env(env, "ScaledObservation")
+        base = unwrapped_reach_env(env, type(self).__name__)
         n = base.chain.n_joints
         reach = float(base.chain.link_lengths.sum())
         self.scale: NDArray[np.float32] = np.concatenate(

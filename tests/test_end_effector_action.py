@@ -77,6 +77,8 @@ def test_bad_actions_and_parameters_raise_errors_that_name_them() -> None:
         EndEffectorAction(gym.make("NewtonPF/PlanarReachEasy-v1"), damping=-1)
     with pytest.raises(TypeError, match="EndEffectorAction wraps a gym_newtonpf ReachEnv, got"):
         EndEffectorAction(gym.make("Pendulum-v1"))
+    with pytest.raises(TypeError, match="EndEffectorShapeTowardGoal wraps a gym_newtonpf ReachEnv, got"):
+        EndEffectorShapeTowardGoal(gym.make("Pendulum-v1"))
     env.close()
 
 
