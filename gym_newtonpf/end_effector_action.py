@@ -77,7 +77,7 @@ from numpy.typing import NDArray
 
 from controllers._validation import check_positive
 from controllers.kinematics import compute_ee_jacobian, forward_kinematics
-from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
+from gym_newtonpf.reach_env import unwrapped_reach_env
 
 #: Default :math:`\delta` [m]: 2 cm per tick (1.2 m/s at 60 Hz), the goal's tolerance, so a full step can overshoot
 #: it but a proportional one settles in it; an episode of 300 ticks can travel 6 m, twice the arm's reach.
@@ -115,8 +115,9 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
     ) -> None:
         super().__init__(env)
         base = unwrapped_reach_env(env, type(self).__name__)
+        self._reach_env = base
         if not base.chain.is_planar:
-            raise ValueError("EndEffectorAction needs a planar arm (every joint about z)")
+            raise ValueError(f"{type(self).__name__} needs a planar arm (every joint about z)")
         self.max_step = check_positive("max_step", max_step)
         self.damping = check_positive("damping", damping)
         n = base.chain.n_joints
@@ -136,7 +137,7 @@ class EndEffectorAction(gym.ActionWrapper[Any, NDArray[np.float32], NDArray[np.f
         size = 2 + self.shape_modes
         if command.shape != (size,) or not np.all(np.isfinite(command)) or np.abs(command).max() > 1.0:
             raise ValueError(f"action must be a finite ({size},) array in [-1, 1], got {action!r}")
-        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        base = self._reach_env
         pose = forward_kinematics(base.chain, base.joint_angles)
         jacobian = compute_ee_jacobian(base.chain, pose)[:2]
         # J^+ = J^T (J J^T + lambda^2 I)^-1, as (n, 2).

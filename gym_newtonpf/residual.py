@@ -89,7 +89,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         security_distance: float = SECURITY_DISTANCE,
     ) -> None:
         super().__init__(env)
-        unwrapped_reach_env(env, type(self).__name__)
+        self._reach_env = unwrapped_reach_env(env, type(self).__name__)
         self.scale = check_in_range("scale", scale, 0.0, 2.0, low_open=True)
         self.gains = gains
         self.security_distance = check_non_negative("security_distance", security_distance)
@@ -101,7 +101,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
 
     def _observe(self, observation: dict[str, NDArray[np.float32]]) -> tuple[dict[str, NDArray[np.float32]], float]:
         start = time.perf_counter()
-        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        base = self._reach_env
         if base.field is None:
             raise RuntimeError("call reset() before step()")
         # The measured angles as the observation gives them (float32), as the expert policy reads them.
@@ -116,7 +116,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
 
     def step(self, action: NDArray[np.float32]) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         start = time.perf_counter()
-        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        base = self._reach_env
         correction = base.check_action(action)
         fraction = self._correction_fraction(base, correction)
         combined = np.clip(self._base + fraction * self.scale * correction, -1.0, 1.0)

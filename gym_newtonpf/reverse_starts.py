@@ -39,7 +39,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
+from gym_newtonpf.reach_env import unwrapped_reach_env
 from gym_newtonpf.scene_sampler import goal_configuration
 
 #: Mixed into the reset seed, so that the starts' draws are not the env's own scene draws.
@@ -60,7 +60,7 @@ class ReverseStarts(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
 
     def __init__(self, env: gym.Env[Any, Any], probability: float = 0.5) -> None:
         super().__init__(env)
-        unwrapped_reach_env(env, type(self).__name__)
+        self._reach_env = unwrapped_reach_env(env, type(self).__name__)
         if isinstance(probability, bool) or not isinstance(probability, Real) or not 0.0 <= probability <= 1.0:
             raise ValueError(f"probability must be a number in [0, 1], got {probability!r}")
         self.probability: float = float(probability)
@@ -75,7 +75,7 @@ class ReverseStarts(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
         info["start_fraction"] = 0.0
         if options or self._rng.random() >= self.probability:
             return observation, info  # a caller's own scene or start is left as it is
-        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        base = self._reach_env
         scene = base.scene
         assert scene is not None
         at_goal = goal_configuration(self._rng, base.chain, scene, base.potential_params)

@@ -110,6 +110,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
     ) -> None:
         super().__init__(env)
         base = unwrapped_reach_env(env, type(self).__name__)
+        self._reach_env = base
         self.fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
         self.security_distance = check_non_negative("security_distance", security_distance)
         self.intervention_penalty = check_non_negative("intervention_penalty", intervention_penalty)
@@ -127,7 +128,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
 
     def filter(self, action: NDArray[np.float32]) -> tuple[NDArray[np.float32], float]:
         """The filtered action for the current state, and the scale :math:`s \\in [0, 1]` it applied."""
-        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        base = self._reach_env
         if base.field is None:
             raise RuntimeError("call reset() before step()")
         command = base.check_action(action)
@@ -146,7 +147,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         SB3's ``HerReplayBuffer`` recomputes relabelled rewards through this method, which it finds before the
         env's; the penalty belongs to the transition's action, not to its goal, so it stays under relabelling.
         """
-        base: ReachEnv = self.env.unwrapped  # type: ignore[assignment]
+        base = self._reach_env
         reward = base.compute_reward(achieved_goal, desired_goal, info)
         if self.intervention_penalty == 0.0:
             return reward

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -79,6 +81,15 @@ def test_bad_actions_and_parameters_raise_errors_that_name_them() -> None:
         EndEffectorAction(gym.make("Pendulum-v1"))
     with pytest.raises(TypeError, match="EndEffectorShapeTowardGoal wraps a gym_newtonpf ReachEnv, got"):
         EndEffectorShapeTowardGoal(gym.make("Pendulum-v1"))
+    env.close()
+
+
+def test_an_arm_that_leaves_the_plane_is_refused_by_name() -> None:
+    env = gym.make("NewtonPF/PlanarReachEasy-v1")
+    tilted = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # 90 degrees about x: joints turn about -y
+    env.unwrapped.chain = dataclasses.replace(env.unwrapped.chain, base_rotation=tilted)  # type: ignore[attr-defined]
+    with pytest.raises(ValueError, match="EndEffectorShapeTowardGoal needs a planar arm"):
+        EndEffectorShapeTowardGoal(env)
     env.close()
 
 
