@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from gym_newtonpf import ENV_IDS
+from gym_newtonpf.safety_filter import SAFETY_FILTER_MODES
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -272,7 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"the controllers' potential gains: margin keeps a 2 cm p10 clearance, paper skims (default: {DEFAULT_GAINS})",
     )
     evaluation.add_argument(
-        "--safety-filter", action="store_true", help="pass every action through the expert's velocity damper first"
+        "--safety-filter",
+        nargs="?",
+        const="scale",
+        choices=SAFETY_FILTER_MODES,
+        help="pass every action through the expert's velocity damper first: scale it down (scale, the default) or "
+        "project it onto the damper's bounds, so that a pressed arm slides (project)",
     )
     evaluation.add_argument("--json", type=Path, help="write the summary (a list for several controllers)")
     evaluation.add_argument("--gif", type=Path, help="folder for a GIF of each controller's first episode")
@@ -314,7 +320,13 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--out", type=Path, required=True, help="the run's folder")
     training.add_argument("--config", type=Path, help="a zoo-format YAML (default: agents/configs/ALGO.yml)")
     training.add_argument("--n-envs", type=int, help="parallel envs (default: the config's n_envs)")
-    training.add_argument("--safety-filter", action="store_true", help="train and validate behind the expert's damper")
+    training.add_argument(
+        "--safety-filter",
+        nargs="?",
+        const="scale",
+        choices=SAFETY_FILTER_MODES,
+        help="train and validate behind the expert's damper: scale (the default) or project (see newtonpf eval)",
+    )
     training.add_argument("--eval-freq", type=int, help="env steps between validations (default: a twentieth of the run)")
     training.add_argument("--eval-episodes", type=int, default=50, help="validation episodes each time (default: 50)")
     training.add_argument("--init", type=Path, help="ppo_from_dagger: the DAgger run's model.zip to start from")

@@ -90,14 +90,16 @@ class Cell:
         env_id: One of our registered ids.
         method: A key of :data:`CONTROLLER_METHODS`, or an algorithm of :data:`agents.training.ALGOS`.
         seed: The training seed (the card's, for a shipped agent; 0 for a controller).
-        safety_filter: Whether the agent acts behind :class:`~gym_newtonpf.safety_filter.SafetyFilter`.
+        safety_filter: Whether, and behind which, :class:`~gym_newtonpf.safety_filter.SafetyFilter` the agent acts:
+            a :func:`~agents.evaluation.safety_filter_setting` (``True`` is the scale, ``"project"`` the projecting
+            filter, which only a shipped agent trained behind it gets).
         pretrained: The shipped agent's name, for a pretrained cell.
     """
 
     env_id: str
     method: str
     seed: int = 0
-    safety_filter: bool = False
+    safety_filter: bool | str = False
     pretrained: str | None = None
 
     @property
@@ -112,7 +114,8 @@ class Cell:
         """A file-name-safe identifier of the cell alone (without the run's settings)."""
         name = self.env_id.split("/")[-1]
         source = f"pretrained-{self.pretrained}" if self.pretrained else f"s{self.seed}"
-        return f"{name}_{self.method}_{source}{'_filter' if self.safety_filter else ''}"
+        suffix = {False: "", True: "_filter", "project": "_project"}[self.safety_filter]
+        return f"{name}_{self.method}_{source}{suffix}"
 
 
 @dataclass(frozen=True)
@@ -199,17 +202,14 @@ def read_shipped_card(name: str) -> dict[str, Any]:
     return card
 
 
-def shipped_agents() -> dict[tuple[str, str], dict[str, Any]]:
-    """The shipped agents' cards by ``(env_id, algo)``."""
+def shipped_agents() -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """The shipped agents' cards by ``(env_id, algo)``, in name order (one algorithm may ship behind either filter)."""
     from agents.loading import pretrained_names
 
-    cards: dict[tuple[str, str], dict[str, Any]] = {}
+    cards: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for name in pretrained_names():
         card = read_shipped_card(name)
-        key = (card["env_id"], card["algo"])
-        if key in cards:
-            raise ValueError(f"two shipped {key[1]} agents for {key[0]}: {cards[key]['name']} and {name}; keep one")
-        cards[key] = card
+        cards.setdefault((card["env_id"], card["algo"]), []).append(card)
     return cards
 
 
@@ -231,7 +231,8 @@ def build_cells(
         controllers: Keys of :data:`CONTROLLER_METHODS`.
         seeds: Training seeds of the trained cells (a shipped agent has its card's).
         safety_filter: A key of :data:`FILTER_MODES`, for the learned cells. A shipped agent that trained
-            behind the filter (its card says so) is scored behind it also when this is ``"off"``.
+            behind the filter (its card says so) is scored behind it also when this is ``"off"``, and one that
+            trained behind the projecting filter is scored behind that one wherever a filter is on.
         pretrained: Evaluate the shipped agents instead of training.
 
     Raises:
@@ -268,21 +269,30 @@ def build_cells(
         if pretrained:
             algos = list(dict.fromkeys(agents)) if agents is not None else [a for e, a in shipped if e == env_id]
             for algo in algos:
-                card = shipped.get((env_id, algo))
-                if card is None:
+                cards = shipped.get((env_id, algo))
+                if cards is None:
                     offered = ", ".join(f"{a} on {e}" for e, a in sorted(shipped)) or "none"
                     raise ValueError(f"no shipped {algo} agent for {env_id}; shipped: {offered}")
-                # Under "off", an agent shipped from behind the filter is scored behind it: without it, it is a policy
-                # it never was. "both" still scores it both ways, for those who ask.
-                flags = (True,) if card.get("safety_filter") and safety_filter == "off" else FILTER_MODES[safety_filter]
-                for flag in flags:
-                    cells.append(Cell(env_id, algo, int(card["seed"]), flag, card["name"]))
+                for card in cards:
+                    cells += shipped_cells(env_id, algo, card, safety_filter)
         else:
             for algo in dict.fromkeys(agents or ()):
                 for seed in seeds:
                     for flag in FILTER_MODES[safety_filter]:
                         cells.append(Cell(env_id, algo, int(seed), flag))
     return cells
+
+
+def shipped_cells(env_id: str, algo: str, card: dict[str, Any], safety_filter: str) -> list[Cell]:
+    """The cells of one shipped agent under ``--safety-filter safety_filter`` (:func:`build_cells`)."""
+    from agents.evaluation import safety_filter_setting
+
+    trained_behind = safety_filter_setting(card.get("safety_filter", False))
+    # Under "off", an agent shipped from behind a filter is scored behind it: without it, it is a policy it never
+    # was. "both" still scores it both ways, for those who ask; "on" is the filter it trained behind.
+    flags = (True,) if trained_behind and safety_filter == "off" else FILTER_MODES[safety_filter]
+    settings = dict.fromkeys(trained_behind if flag and trained_behind else flag for flag in flags)
+    return [Cell(env_id, algo, int(card["seed"]), setting, card["name"]) for setting in settings]
 
 
 def cell_path(out: Path, cell: Cell, settings: Settings) -> Path:
@@ -357,7 +367,7 @@ def _train_cell(cell: Cell, settings: Settings, folder: Path, report: Reporter |
             cell.seed,
             folder,
             steps=steps,
-            safety_filter=cell.safety_filter and cell.method not in IMITATION_AND_WAYPOINT,
+            safety_filter=cell.safety_filter if cell.method not in IMITATION_AND_WAYPOINT else False,
             eval_episodes=settings.eval_episodes,
             eval_freq=settings.eval_freq if cell.method not in IMITATION_AND_WAYPOINT else None,
             init=init,

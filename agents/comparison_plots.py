@@ -54,7 +54,7 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 def _label(row: dict[str, Any]) -> str:
-    return row["method"] + (" + filter" if row["safety_filter"] else "")
+    return row["method"] + {False: "", True: " + filter", "project": " + projecting filter"}[row["safety_filter"]]
 
 
 def _colours(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:

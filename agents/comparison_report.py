@@ -102,10 +102,17 @@ def figure(cells: Sequence[dict[str, Any]], name: str, seed: int = 0) -> dict[st
     return {"mean": estimate, "ci95": [low, high]}
 
 
-def row_key(document: dict[str, Any]) -> tuple[str, str, bool]:
-    """The row a cell's result belongs to: env, method, safety filter."""
+def row_key(document: dict[str, Any]) -> tuple[str, str, bool | str]:
+    """The row a cell's result belongs to: env, method, safety filter (:func:`~agents.evaluation.safety_filter_setting`)."""
+    from agents.evaluation import safety_filter_setting
+
     cell = document["cell"]
-    return cell["env_id"], cell["method"], bool(cell["safety_filter"])
+    return cell["env_id"], cell["method"], safety_filter_setting(cell["safety_filter"])
+
+
+def filter_label(setting: bool | str) -> str:
+    """How a table names a row's safety filter."""
+    return {False: "off", True: "on", "project": "project"}[setting]
 
 
 def _budget(documents: Sequence[dict[str, Any]]) -> str:
@@ -125,7 +132,7 @@ def _budget(documents: Sequence[dict[str, Any]]) -> str:
 
 def build_rows(documents: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per env x method x filter, in the cells' order, with every figure of :data:`FIGURES`."""
-    groups: dict[tuple[str, str, bool], list[dict[str, Any]]] = {}
+    groups: dict[tuple[str, str, bool | str], list[dict[str, Any]]] = {}
     for document in documents:
         groups.setdefault(row_key(document), []).append(document)
     rows = []
@@ -195,9 +202,7 @@ def format_markdown(rows: Sequence[dict[str, Any]], settings: dict[str, Any]) ->
             if row["failed"]:
                 n += f" ({len(row['failed'])} failed)"
             cells = [_fmt(row["figures"][name], scale, digits) for _, name, scale, digits in COLUMNS]
-            lines.append(
-                "| " + " | ".join([row["method"], "on" if row["safety_filter"] else "off", n, *cells, row["budget"]]) + " |"
-            )
+            lines.append("| " + " | ".join([row["method"], filter_label(row["safety_filter"]), n, *cells, row["budget"]]) + " |")
         lines.append("")
     failures = [(r, f) for r in rows for f in r["failed"]]
     if failures:
@@ -210,7 +215,7 @@ def format_markdown(rows: Sequence[dict[str, Any]], settings: dict[str, Any]) ->
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
     """A terminal table: success, collisions, clearance and decision time per row."""
     header = (
-        f"{'env':<22} {'method':<18} {'filter':<6} {'n':>9} {'success [%]':>20} {'collisions [%]':>20} "
+        f"{'env':<22} {'method':<18} {'filter':<7} {'n':>9} {'success [%]':>20} {'collisions [%]':>20} "
         f"{'p05 clear [mm]':>20} {'ep. p95 time [us]':>17}"
     )
     lines = [header, "-" * len(header)]
@@ -219,7 +224,7 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
         time_p95 = f["time_p95_us"]
         time_text = f"{time_p95['mean']:.0f}" if time_p95 else "-"
         lines.append(
-            f"{row['env_id'].split('/')[-1]:<22} {row['method']:<18} {'on' if row['safety_filter'] else 'off':<6} "
+            f"{row['env_id'].split('/')[-1]:<22} {row['method']:<18} {filter_label(row['safety_filter']):<7} "
             f"{len(row['seeds'])}x{row['episodes']:<7} {_fmt(f['success'], 100.0):>20} {_fmt(f['collision'], 100.0):>20} "
             f"{_fmt(f['min_clearance_p05'], 1000.0):>20} {time_text:>17}"
         )

@@ -60,7 +60,7 @@ from controllers.potentials.params import PotentialParams
 from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
 from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
-from gym_newtonpf.safety_filter import SECURITY_DISTANCE, SafetyFilter
+from gym_newtonpf.safety_filter import SAFETY_FILTER_MODES, SECURITY_DISTANCE, SafetyFilter
 
 CONTROLLERS = (*METHODS, "zero", "random")
 #: Joint steps smaller than this [rad] carry no sign for the oscillation count.
@@ -264,7 +264,7 @@ def evaluate(
     lookahead: int = DEFAULT_LOOKAHEAD,
     gains: str | PotentialParams = DEFAULT_GAINS,
     agent: str | None = None,
-    safety_filter: bool = False,
+    safety_filter: bool | str = False,
 ) -> dict[str, Any]:
     """Evaluate ``controller`` on ``episodes`` episodes of ``env_id``, episode ``i`` seeded ``seed + i``.
 
@@ -274,8 +274,8 @@ def evaluate(
     ``lookahead`` and ``gains`` are passed to the controllers
     (:class:`~gym_newtonpf.expert.ControllerPolicy`); the summary records them
     (``"gains"`` is the name, or ``"custom"``). With ``safety_filter``, every action
-    passes :class:`~gym_newtonpf.safety_filter.SafetyFilter` first; the summary's
-    ``"safety_filter"`` says whether it did. With ``controller="agent"``,
+    passes :class:`~gym_newtonpf.safety_filter.SafetyFilter` first (``"project"``: the projecting filter);
+    the summary's ``"safety_filter"`` says which (:func:`safety_filter_setting`). With ``controller="agent"``,
     ``agent`` names a trained SB3 model (``PATH`` or ``ALGO:PATH``,
     :func:`agents.loading.load_agent`), scored on the same seeds, metrics and JSON;
     its summary's ``controller`` is ``"agent:<spec>"``, with its ``algorithm``.
@@ -288,9 +288,10 @@ def evaluate(
         raise ValueError(f"controller must be one of {CONTROLLERS} or 'agent', got {controller!r}")
     if (controller == "agent") != (agent is not None):
         raise ValueError(f"agent (a model to load) goes with controller='agent' and only then, got {controller!r} and {agent!r}")
+    safety_filter = safety_filter_setting(safety_filter)
     kwargs = dict(env_kwargs or {})
     extra: dict[str, Any] = {
-        "safety_filter": bool(safety_filter),
+        "safety_filter": safety_filter,
         "security_distance": SECURITY_DISTANCE if safety_filter else None,
     }
     wrapper: WrapperSpec = None
@@ -357,25 +358,47 @@ def evaluate(
     return {**summarise(env_id, controller, seed, records, reported_lookahead), **extra}
 
 
+def safety_filter_setting(value: bool | str | None) -> bool | str:
+    """A safety-filter setting as results record it: ``False`` (none), ``True`` (the scale) or ``"project"``.
+
+    ``True`` stays the scale's name, so that the results and agent cards from before the projecting filter
+    read as they did; ``"scale"`` and ``"project"`` are :class:`~gym_newtonpf.safety_filter.SafetyFilter`'s modes.
+
+    Raises:
+        ValueError: If ``value`` is none of ``None``, a bool or one of the modes.
+    """
+    if value is None or value is False:
+        return False
+    if value is True or value == "scale":
+        return True
+    if value == "project":
+        return "project"
+    raise ValueError(f"safety_filter must be a bool or one of {', '.join(map(repr, SAFETY_FILTER_MODES))}, got {value!r}")
+
+
 def wrap_env(
-    env: gym.Env[Any, Any], wrapper: WrapperSpec, safety_filter: bool, intervention_penalty: float = 0.0
+    env: gym.Env[Any, Any], wrapper: WrapperSpec, safety_filter: bool | str, intervention_penalty: float = 0.0
 ) -> gym.Env[Any, Any]:
     """``env`` inside the safety filter, if asked, and then the wrappers ``wrapper`` names, as training wraps it.
 
     ``wrapper`` is a config's ``env_wrapper`` (:data:`~agents.zoo_config.WrapperSpec`: a dotted class name, one
     with its keyword arguments, or a list of those, the first innermost). The filter judges the joint action the
     env takes, so it goes inside a wrapper that maps the agent's action to another (end-effector displacements, a
-    residual on the expert's action); observation wrappers commute with it. ``intervention_penalty`` is the
-    filter's (:class:`~gym_newtonpf.safety_filter.SafetyFilter`), for training only.
+    residual on the expert's action); observation wrappers commute with it. ``safety_filter`` is a
+    :func:`safety_filter_setting`. ``intervention_penalty`` is the filter's
+    (:class:`~gym_newtonpf.safety_filter.SafetyFilter`), for training only.
 
     Raises:
-        ValueError: If the penalty comes without the filter, or ``wrapper`` is malformed or names a class that
-            does not import or does not take its keyword arguments.
+        ValueError: If ``safety_filter`` is not a setting, the penalty comes without the filter (or with the
+            projecting one), or ``wrapper`` is malformed or names a class that does not import or does not take
+            its keyword arguments.
     """
     if intervention_penalty and not safety_filter:
         raise ValueError(f"intervention_penalty {intervention_penalty} needs the safety filter, which it penalises")
-    if safety_filter:
-        env = SafetyFilter(env, intervention_penalty=intervention_penalty)
+    setting = safety_filter_setting(safety_filter)
+    if setting:
+        mode = "project" if setting == "project" else "scale"
+        env = SafetyFilter(env, intervention_penalty=intervention_penalty, mode=mode)
     wrapped: gym.Env[Any, Any] = apply_wrappers(env, wrapper)
     return wrapped
 

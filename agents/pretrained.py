@@ -20,7 +20,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from agents.evaluation import format_rate
+from agents.evaluation import format_rate, safety_filter_setting
 from agents.loading import AGENT_CARD, PRETRAINED_DIR
 from agents.training import validation_score
 from agents.zoo_config import CONFIG_DIR, config_path, read_entry
@@ -168,7 +168,7 @@ def package_agent(
         "command": _portable_command(argv, name, config),
         "budget": _budget(config, run) + _chosen_at(run, model),
         "wall_s": _run_wall_time(run),
-        "safety_filter": bool(summary.get("safety_filter", False)),
+        "safety_filter": safety_filter_setting(summary.get("safety_filter", False)),
         "versions": config.get("versions"),
         "test": {
             "seed": summary["seed"],
@@ -208,6 +208,16 @@ def _budget(config: dict[str, Any], run: Path) -> str:
     return f"{hyper.get('n_scenes', 0):,} training scenes, each with {routes} run in the model"
 
 
+def filter_flag(setting: bool | str) -> str:
+    """The ``newtonpf eval`` flag of a card's safety-filter setting (:func:`~agents.evaluation.safety_filter_setting`)."""
+    return {False: "", True: " --safety-filter", "project": " --safety-filter project"}[safety_filter_setting(setting)]
+
+
+def filter_name(setting: bool | str) -> str:
+    """How a model card names a safety-filter setting."""
+    return {False: "off", True: "on", "project": "on, projecting"}[safety_filter_setting(setting)]
+
+
 def model_card_markdown(card: dict[str, Any]) -> str:
     """The model card of ``card`` (``card.json``'s document) for people."""
     test = card["test"]
@@ -229,8 +239,8 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         "## Test figures",
         "",
         f"`newtonpf eval --env {card['env_id']} --agent pretrained:{card['name']} --episodes {test['episodes']}"
-        f"{' --safety-filter' if card['safety_filter'] else ''}` "
-        f"(test seeds from {test['seed']:,}; safety filter {'on' if card['safety_filter'] else 'off'}):",
+        f"{filter_flag(card['safety_filter'])}` "
+        f"(test seeds from {test['seed']:,}; safety filter {filter_name(card['safety_filter'])}):",
         "",
         "| success | collisions | p10 episode-min clearance | mean steps | decision time per action (median / p95) |",
         "|---|---|---|---|---|",

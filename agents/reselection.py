@@ -119,7 +119,7 @@ def reselect(run: Path, episodes: int = 300, top: int = 5, progress: bool = True
     (run / RESELECTION_JSON).unlink(missing_ok=True)
     (run / RESELECTED_MODEL).unlink(missing_ok=True)
     hyper = resolve(config["hyperparams"])
-    env = make_training_env(config["env_id"], hyper.env_kwargs, hyper.env_wrapper, bool(config["safety_filter"]))
+    env = make_training_env(config["env_id"], hyper.env_kwargs, hyper.env_wrapper, config["safety_filter"])
     bar = None
     if progress:
         from tqdm.auto import tqdm

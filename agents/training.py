@@ -55,7 +55,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.evaluation import make_env, run_episode, summarise, wrap_env
+from agents.evaluation import make_env, run_episode, safety_filter_setting, summarise, wrap_env
 from agents.loading import AGENT_CARD, algorithm_class, write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
 from agents.zoo_config import WrapperSpec, ZooHyperparams, check_wrappers, config_path, read_entry, resolve
@@ -125,7 +125,9 @@ class RunSpec:
         steps: Total env steps, all envs together; the config's ``n_timesteps`` if ``None``.
         config: A zoo-format YAML file; the shipped ``agents/configs/<algo>.yml`` if ``None``.
         n_envs: Parallel envs; the config's ``n_envs`` if ``None``.
-        safety_filter: Wrap every env (training and validation) in :class:`~gym_newtonpf.safety_filter.SafetyFilter`.
+        safety_filter: Wrap every env (training and validation) in :class:`~gym_newtonpf.safety_filter.SafetyFilter`:
+            ``True`` or ``"scale"`` for the scale, ``"project"`` for the projecting filter; stored as
+            :func:`~agents.evaluation.safety_filter_setting` gives it.
         eval_freq: Env steps between validations and checkpoints; a twentieth of the run if ``None``.
         eval_episodes: Validation episodes per evaluation.
         torch_threads: Threads torch may use (module docstring).
@@ -147,7 +149,7 @@ class RunSpec:
     steps: int | None = None
     config: Path | None = None
     n_envs: int | None = None
-    safety_filter: bool = False
+    safety_filter: bool | str = False
     eval_freq: int | None = None
     eval_episodes: int = 50
     torch_threads: int = 1
@@ -157,6 +159,7 @@ class RunSpec:
     keep_checkpoints: bool = False
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "safety_filter", safety_filter_setting(self.safety_filter))
         check_positive_int("torch_threads", self.torch_threads)
         check_non_negative("filter_penalty", self.filter_penalty)
         if self.filter_penalty and not self.safety_filter:
@@ -298,7 +301,7 @@ def make_training_env(
     env_id: str,
     env_kwargs: dict[str, Any],
     wrapper: WrapperSpec,
-    safety_filter: bool,
+    safety_filter: bool | str,
     reverse_starts: float = 0.0,
     filter_penalty: float = 0.0,
 ) -> gym.Env[Any, Any]:
@@ -612,7 +615,7 @@ def train_any(
     steps: int | None = None,
     config: Path | None = None,
     n_envs: int | None = None,
-    safety_filter: bool = False,
+    safety_filter: bool | str = False,
     eval_freq: int | None = None,
     eval_episodes: int = 50,
     torch_threads: int = 1,
@@ -639,7 +642,7 @@ def train_any(
         # The options that only the SB3 runs take, named as the command line names them.
         given = {
             "--n-envs": n_envs is not None,
-            "--safety-filter": safety_filter,
+            "--safety-filter": bool(safety_filter),
             "--eval-freq": eval_freq is not None,
             "--init": init is not None,
             "--reverse-starts": bool(reverse_starts),

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import nnls
 
 from controllers._jit import jit
 from controllers._validation import check_in_range, check_non_negative
@@ -169,3 +170,159 @@ def compute_gap_rows(field: PotentialField, q: ArrayLike) -> tuple[NDArray[np.fl
     q = field.chain.check_configuration(q)
     model, kinds, _ = field.packed
     return gap_rows_kernel(q, model, kinds, field.params.obstacles.rho0)  # type: ignore[no-any-return]
+
+
+#: Each projected bound is tightened by this share of the most its row could close in one step, so that rounding
+#: cannot leave the projected step a hair over a bound of zero, where the damper's scale would fall to 0.
+PROJECTION_SLACK = 1e-9
+
+
+@jit
+def damper_rows_kernel(q, model, kinds, rho0):  # type: ignore[no-untyped-def]
+    """Every link-obstacle pair's gap and row :math:`-\\hat n^\\top J(cp)`; pair ``i K + k`` is link i, obstacle k."""
+    n = q.shape[0]
+    n_obstacles = kinds.shape[0]
+    origins, axes, segments, _, link_radii, parameters = pose_packed(q, model, kinds)
+    jacobian = np.empty((3, n))
+    gaps = np.empty(n * n_obstacles)
+    rows = np.zeros((n * n_obstacles, n))
+    for i in range(n):
+        start = (segments[i, 0, 0], segments[i, 0, 1], segments[i, 0, 2])
+        end = (segments[i, 1, 0], segments[i, 1, 1], segments[i, 1, 2])
+        for k in range(n_obstacles):
+            rho, _, point, normal, _ = obstacle_query(kinds, parameters, k, start, end, link_radii[i])
+            pair = i * n_obstacles + k
+            gaps[pair] = rho - rho0
+            accumulate_point_jacobian(origins, axes, i, point, jacobian)
+            for j in range(i + 1):
+                rows[pair, j] = -(normal[0] * jacobian[0, j] + normal[1] * jacobian[1, j] + normal[2] * jacobian[2, j])
+    return gaps, rows
+
+
+def compute_damper_rows(field: PotentialField, q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Every link-obstacle pair's gap and the row by which a step closes it, to first order.
+
+    Args:
+        field: Gives the arm, the obstacles and :math:`\\rho_0`.
+        q: ``(n,)`` configuration [rad].
+
+    Returns:
+        ``(gaps, rows)``: ``(n K,)`` gaps :math:`c_{ik} = \\rho_{ik} - \\rho_0` [m] and ``(n K, n)`` rows
+        :math:`r_{ik} = -J_{ik}^\\top \\hat n_{ik}` [m/rad], pair ``i K + k`` for link ``i`` and obstacle ``k`` of
+        ``K``: a step :math:`\\Delta q` closes that gap by :math:`r_{ik}^\\top \\Delta q`.
+    """
+    q = field.chain.check_configuration(q)
+    model, kinds, _ = field.packed
+    return damper_rows_kernel(q, model, kinds, field.params.obstacles.rho0)  # type: ignore[no-any-return]
+
+
+def least_distance(g: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The shortest :math:`x` with :math:`G x \\ge h`, or ``None`` where there is none.
+
+    Lawson and Hanson's least-distance programming (*Solving Least Squares Problems*, 1974, ch. 23): with
+    :math:`u \\ge 0` the non-negative least-squares solution of :math:`[G^\\top; h^\\top]\\, u = e_{n+1}` and
+    :math:`r` its residual, :math:`x = -r_{1..n} / r_{n+1}`, and :math:`r = 0` means the constraints are infeasible.
+    SciPy has no quadratic-programming solver, and its SLSQP reaches this same reduction through a general
+    nonlinear interface at many times the cost, so we reduce to its ``nnls`` directly.
+
+    Args:
+        g: ``(m, n)`` constraint rows :math:`G`.
+        h: ``(m,)`` bounds :math:`h`.
+    """
+    m, n = g.shape
+    system = np.vstack([g.T, h[None, :]])
+    target = np.zeros(n + 1)
+    target[n] = 1.0
+    weights, _ = nnls(system, target, maxiter=max(50 * m, 100))
+    residual = system @ weights - target
+    if not residual[n] < -1e-12:
+        return None
+    return np.asarray(-residual[:n] / residual[n], dtype=np.float64)
+
+
+def compute_damper_projection(
+    field: PotentialField,
+    q: ArrayLike,
+    step: ArrayLike,
+    low: ArrayLike,
+    high: ArrayLike,
+    fraction: float = 0.5,
+    security: float = 0.0,
+) -> NDArray[np.float64] | None:
+    r"""The joint step nearest to ``step`` that closes no gap faster than the damper allows, to first order.
+
+    Where :func:`compute_damper_scale` shortens the step until its worst pair is within bound, this solves
+    the velocity damper's constraints as Faverjon and Tournassoud (and Kanoun et al.'s task hierarchies) pose
+    them, as linear inequalities on the step, and keeps as much of the step as they leave:
+
+    .. math::
+        \Delta q^\star = \arg\min_{\Delta q'} \lVert \Delta q' - \Delta q \rVert \quad \text{s.t.} \quad
+        r_{ik}^\top \Delta q' \le \eta\, (c_{ik} - d_s)\ \ \forall (i, k), \qquad
+        \ell \le \Delta q' \le u,
+
+    the projection of a control-barrier-function safety filter (Ames et al., 2019) with the barrier
+    :math:`c - d_s`. An arm pressed against an obstacle, which the scale stops dead, slides along it instead:
+    the step loses only its share into the gap. Within :math:`d_s` a bound turns negative, so the step must
+    open that gap again, by :math:`\eta\,(d_s - c)` to first order: a sliding step's curvature closes a gap a
+    little every tick (up to millimetres for a full step), and with the damper's bound of zero there an arm
+    that keeps sliding would creep to contact. Where no step within the box can open every such gap (an arm
+    wedged between two obstacles), the damper's own bounds :math:`\eta \max(c - d_s, 0)` are used instead,
+    which the zero step always meets, so a projection exists whenever :math:`\ell \le 0 \le u`. Pairs whose
+    bound exceeds the most their row could close within the box are left out, as they cannot bind.
+
+    Args:
+        field: Gives the arm, the obstacles and :math:`\rho_0`.
+        q: ``(n,)`` configuration [rad].
+        step: ``(n,)`` proposed joint step [rad].
+        low: ``(n,)`` least step of each joint [rad], :math:`\ell \le 0`.
+        high: ``(n,)`` largest step of each joint [rad], :math:`u \ge 0`.
+        fraction: :math:`\eta \in (0, 1]`.
+        security: :math:`d_s \ge 0` [m].
+
+    Returns:
+        ``(n,)`` the projected step [rad], which meets the damper's bounds: equal to ``step`` when that meets
+        every bound, ``None`` when ``q`` is
+        inside a zone or touches one (a gap at or below zero), where no step is judged safe.
+
+    Raises:
+        ValueError: If ``low`` or ``high`` is not ``(n,)`` and finite, or ``low > 0`` or ``high < 0``.
+    """
+    q = field.chain.check_configuration(q)
+    step = field.chain.check_configuration(step, "step")
+    low = field.chain.check_configuration(low, "low")
+    high = field.chain.check_configuration(high, "high")
+    if np.any(low > 0.0) or np.any(high < 0.0):
+        j = int(np.argmax((low > 0.0) | (high < 0.0)))
+        raise ValueError(f"the step's box must hold zero: low[{j}] = {low[j]} must be <= 0 <= high[{j}] = {high[j]}")
+    fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
+    security = check_non_negative("security", security)
+    gaps, rows = compute_damper_rows(field, q)
+    if np.any(gaps <= 0.0):
+        return None
+    inside = np.all((low <= step) & (step <= high))
+    # Restoring bounds first: within d_s a gap must open again (module docstring of the filter); where no step in
+    # the box can open every such gap (an arm wedged between two obstacles), the damper's own bounds.
+    for bounds in (fraction * (gaps - security), fraction * np.maximum(gaps - security, 0.0)):
+        if inside and np.all(rows @ step <= bounds):
+            return step
+        change = _project_onto(rows, bounds, step, low, high)
+        if change is not None:
+            return np.clip(step + change, low, high)
+    return np.zeros(q.shape[0])  # only where the slack leaves no room; the zero step meets every untightened bound
+
+
+def _project_onto(
+    rows: NDArray[np.float64],
+    bounds: NDArray[np.float64],
+    step: NDArray[np.float64],
+    low: NDArray[np.float64],
+    high: NDArray[np.float64],
+) -> NDArray[np.float64] | None:
+    """The shortest change :math:`x` with ``rows @ (step + x) <= bounds`` and ``low <= step + x <= high``, or ``None``."""
+    reach = np.abs(rows) @ np.maximum(-low, high)
+    binding = bounds < reach  # a row whose bound exceeds the most it could close in the box cannot bind
+    rows, bounds = rows[binding], bounds[binding] - PROJECTION_SLACK * reach[binding]
+    n = step.shape[0]
+    g = np.vstack([-rows, np.eye(n), -np.eye(n)])
+    h = np.concatenate([rows @ step - bounds, low - step, step - high])
+    return least_distance(g, h)

@@ -23,6 +23,16 @@ joint that would pass its limit stops there, so its share is left out.
 ``info["safety_filter_scale"]`` reports :math:`s` at every step, so a result can
 say how often the filter acted.
 
+**Sliding instead of stopping** (``mode="project"``). The scale keeps the action's direction, so
+an arm pressed against an obstacle at :math:`d_s` stops dead whenever its step has any share into
+the gap, and a policy that does not cancel that share exactly makes no progress at all. The
+projecting filter instead passes the joint step nearest to the action's that meets every pair's
+bound (:func:`controllers.damper.compute_damper_projection`, the projection of a control-barrier-function
+safety filter), so the arm slides along the obstacle, and then scales that step as above, which certifies it
+near contact. It may turn an action, and may let a pair that was opening close, within its bound; the
+bounds, and what the scale filter guarantees, hold as before. ``info["safety_filter_change"]`` reports
+:math:`\lVert a' - a \rVert_\infty` in either mode.
+
 **Training to do without it** (``intervention_penalty`` :math:`\kappa > 0`). A policy
 trained behind the filter may lean on it: ``pretrained:ppo-ee-goal-easy`` collides in
 46 % of the test scenes once it is taken away. With :math:`\kappa` the wrapper takes
@@ -46,7 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers._validation import check_in_range, check_non_negative
-from controllers.damper import compute_damper_scale
+from controllers.damper import compute_damper_projection, compute_damper_scale
 from gym_newtonpf.expert import DAMPER_FRACTION
 from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
 from gym_newtonpf.reward import PROGRESS_BOUND, RewardParams
@@ -54,6 +64,8 @@ from gym_newtonpf.reward import PROGRESS_BOUND, RewardParams
 #: The filter's security distance :math:`d_s` [m] (:mod:`controllers.damper`): a policy that keeps pushing towards an
 #: obstacle ends this far from its zone rather than in contact, which the environment counts as a collision.
 SECURITY_DISTANCE = 0.005
+#: How the filter makes an unsafe action safe (module docstring): shorten it, or project it and then shorten it.
+SAFETY_FILTER_MODES = ("scale", "project")
 
 
 def penalty_slack(params: RewardParams) -> float:
@@ -93,11 +105,13 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         security_distance: :math:`d_s \\ge 0` [m], the gap the filter holds a policy off at.
         intervention_penalty: :math:`\\kappa \\ge 0`, taken from the reward times :math:`1 - s` at every
             step (module docstring); 0, the default, leaves the rewards alone.
+        mode: One of :data:`SAFETY_FILTER_MODES`: ``"scale"`` (the expert's damper, the default) or ``"project"``.
 
     Raises:
         TypeError: If ``env`` is not one of ours.
         ValueError: If ``fraction`` is outside (0, 1], ``security_distance`` or ``intervention_penalty`` is
-            negative, or the penalty could cost an episode of ``env``'s horizon as much as :func:`penalty_slack`
+            negative, ``mode`` is not one of :data:`SAFETY_FILTER_MODES` (or is ``"project"`` with a penalty), or the
+            penalty could cost an episode of ``env``'s horizon as much as :func:`penalty_slack`
             (or the env has no horizon).
     """
 
@@ -107,6 +121,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         fraction: float = DAMPER_FRACTION,
         security_distance: float = SECURITY_DISTANCE,
         intervention_penalty: float = 0.0,
+        mode: str = "scale",
     ) -> None:
         super().__init__(env)
         base = unwrapped_reach_env(env, type(self).__name__)
@@ -114,6 +129,12 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         self.fraction = check_in_range("fraction", fraction, 0.0, 1.0, low_open=True)
         self.security_distance = check_non_negative("security_distance", security_distance)
         self.intervention_penalty = check_non_negative("intervention_penalty", intervention_penalty)
+        if mode not in SAFETY_FILTER_MODES:
+            raise ValueError(f"mode must be one of {', '.join(map(repr, SAFETY_FILTER_MODES))}, got {mode!r}")
+        if mode == "project" and self.intervention_penalty > 0.0:
+            # Its 1 - s no longer measures the intervention: a projected action is turned, not shortened.
+            raise ValueError(f"intervention_penalty {intervention_penalty} works with mode 'scale' only, got mode 'project'")
+        self.mode = mode
         if self.intervention_penalty > 0.0:
             horizon = env.spec.max_episode_steps if env.spec is not None else None
             if horizon is None:
@@ -132,13 +153,32 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         if base.field is None:
             raise RuntimeError("call reset() before step()")
         command = base.check_action(action)
-        scale = damper_scale(base, base.joint_angles, command, self.fraction, self.security_distance)
+        q = base.joint_angles
+        projected = self._projected(q, command) if self.mode == "project" else command
+        scale = damper_scale(base, q, projected, self.fraction, self.security_distance)
+        if projected is not command:
+            return (projected * scale).astype(np.float32), scale
         filtered = action if scale == 1.0 else (command * scale).astype(np.float32)
         return filtered, scale
 
+    def _projected(self, q: NDArray[np.float64], command: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The action of the projected step (:func:`~controllers.damper.compute_damper_projection`), or ``command``."""
+        base = self._reach_env
+        assert base.field is not None
+        limit = base.max_joint_step
+        limits = base.chain.joint_limits
+        low = np.clip(limits[:, 0] - q, -limit, 0.0)
+        high = np.clip(limits[:, 1] - q, 0.0, limit)
+        step = base.chain.stop_at_limits(q, command * limit)
+        projected = compute_damper_projection(base.field, q, step, low, high, self.fraction, self.security_distance)
+        if projected is None or np.array_equal(projected, step):
+            return command  # in contact (the scale refuses every step) or safe already
+        return np.clip(projected / limit, -1.0, 1.0)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         observation, info = self.env.reset(seed=seed, options=options)
-        info["safety_filter_scale"] = 1.0  # nothing filtered yet; the key is in every info
+        info["safety_filter_scale"] = 1.0  # nothing filtered yet; the keys are in every info
+        info["safety_filter_change"] = 0.0
         return observation, info
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
@@ -162,4 +202,5 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         filtered, scale = self.filter(action)
         observation, reward, terminated, truncated, info = self.env.step(filtered)
         info["safety_filter_scale"] = scale
+        info["safety_filter_change"] = float(np.max(np.abs(np.asarray(filtered, dtype=np.float64) - action)))
         return observation, float(reward) - self.intervention_penalty * (1.0 - scale), terminated, truncated, info

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,6 +43,10 @@ from agents.statistics import bootstrap_interval, half_width, wilson_interval
         ),
         (["--env", "NewtonPF/PlanarReachTest1-v1", "--env-kwargs", "n_obstacles=3"], "n_obstacles applies to random scenes only"),
         (["--env", "NewtonPF/PlanarReach-v1", "--episodes", "many"], "argument --episodes: invalid int value: 'many'"),
+        (
+            ["--env", "NewtonPF/PlanarReach-v1", "--safety-filter", "slide"],
+            r"argument --safety-filter: invalid choice: 'slide' \(choose from '?scale'?, '?project'?\)",
+        ),
     ],
 )
 def test_eval_reports_bad_input_in_one_line_with_status_2(
@@ -101,6 +107,16 @@ def test_evaluate_writes_the_intervals() -> None:
     summary = evaluate("NewtonPF/PlanarReachTest2-v1", "zero", episodes=3, seed=0, progress=False)
     assert summary["success_rate"] == 0.0 and summary["success_ci95"] == list(wilson_interval(0, 3))
     assert summary["collision_ci95"] == list(wilson_interval(0, 3))
+
+
+def test_eval_records_which_safety_filter_it_ran_behind(tmp_path: Path) -> None:
+    for flags, recorded in (([], False), (["--safety-filter"], True), (["--safety-filter", "project"], "project")):
+        out = tmp_path / "eval.json"
+        arguments = ["eval", "--env", "NewtonPF/PlanarReachTest2-v1", "--controller", "random", "--episodes", "1"]
+        assert main([*arguments, *flags, "--json", str(out), "--quiet"]) == 0
+        assert json.loads(out.read_text())["safety_filter"] == recorded, flags
+    with pytest.raises(ValueError, match=r"safety_filter must be a bool or one of 'scale', 'project', got 'on'"):
+        evaluate("NewtonPF/PlanarReachTest2-v1", "zero", episodes=1, seed=0, progress=False, safety_filter="on")
 
 
 def test_the_bootstrap_interval_covers_a_known_mean_about_95_percent_of_the_time() -> None:

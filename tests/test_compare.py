@@ -62,6 +62,26 @@ def test_build_cells_orders_controllers_then_learned_and_names_bad_input() -> No
         Settings(test_seed=5)
 
 
+@pytest.mark.parametrize(
+    ("trained_behind", "expected"),
+    [
+        (False, {"off": [False], "on": [True], "both": [False, True]}),
+        (True, {"off": [True], "on": [True], "both": [False, True]}),
+        ("project", {"off": ["project"], "on": ["project"], "both": [False, "project"]}),
+    ],
+)
+def test_a_shipped_agent_is_scored_behind_the_filter_it_trained_behind(
+    trained_behind: bool | str, expected: dict[str, list[bool | str]]
+) -> None:
+    card = {"name": "tiny", "seed": 3, "safety_filter": trained_behind}
+    for mode, settings in expected.items():
+        cells = comparison.shipped_cells(EASY, "ppo_ee_goal", card, mode)
+        assert [c.safety_filter for c in cells] == settings, mode
+        assert all(c.seed == 3 and c.pretrained == "tiny" for c in cells)
+    keys = {Cell(EASY, "ppo", 0, setting).key for setting in (False, True, "project")}
+    assert len(keys) == 3  # three settings, three files
+
+
 @pytest.mark.parametrize(("method", "flags"), [("newton_paper", ["--gains", "paper"]), ("gradient", ["--gains", "margin"])])
 def test_a_controller_cell_gives_the_metrics_of_newtonpf_eval(tmp_path: Path, method: str, flags: list[str]) -> None:
     from agents.cli import main

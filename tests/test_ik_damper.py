@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize
 
 from conftest import random_chain
 from controllers import DampingParams, NewtonController, PotentialField, forward_kinematics, planar_arm
-from controllers.damper import compute_damper_scale, compute_gap_rows
+from controllers.damper import (
+    compute_damper_projection,
+    compute_damper_rows,
+    compute_damper_scale,
+    compute_gap_rows,
+    least_distance,
+)
 from controllers.ik import solve_ik
 from controllers.kinematics import compute_ee_jacobian
 from controllers.paper import PAPER_SETUP, TEST2
@@ -122,3 +129,111 @@ def test_gap_rows_give_every_links_nearest_gap_and_its_first_order_closing(rng: 
         nearest = np.argmin(field.compute_obstacle_distances(q), axis=1)
         closing = gap_closing(field, q, step)[np.arange(15), nearest]
         np.testing.assert_allclose(rows @ step, closing, atol=1e-6)
+
+
+def test_damper_rows_give_every_pairs_gap_and_its_first_order_closing(rng: np.random.Generator) -> None:
+    field = PAPER_SETUP.make_field(TEST2)
+    rho0 = field.params.obstacles.rho0
+    for _ in range(5):
+        q = rng.normal(scale=0.1, size=15)
+        gaps, rows = compute_damper_rows(field, q)
+        distances = field.compute_obstacle_distances(q)
+        np.testing.assert_allclose(gaps, distances.ravel() - rho0, atol=1e-12)  # pair i K + k: link i, obstacle k
+        step = rng.normal(scale=0.05, size=15)
+        np.testing.assert_allclose(rows @ step, gap_closing(field, q, step).ravel(), atol=1e-6)
+
+
+def test_least_distance_agrees_with_slsqp_and_detects_infeasibility(rng: np.random.Generator) -> None:
+    for _ in range(20):
+        g = rng.normal(size=(8, 5))
+        h = g @ rng.normal(size=5) - rng.uniform(0.0, 1.0, 8)  # feasible: that point meets every row
+        x = least_distance(g, h)
+        assert x is not None and np.all(g @ x >= h - 1e-9)
+        constraints = {"type": "ineq", "fun": lambda y, g=g, h=h: g @ y - h, "jac": lambda y, g=g: g}
+        second = minimize(lambda y: y @ y, np.zeros(5), jac=lambda y: 2 * y, constraints=constraints, method="SLSQP")
+        assert second.success
+        np.testing.assert_allclose(x, second.x, atol=1e-6)
+    # x >= 1 and -x >= 0 have no solution.
+    assert least_distance(np.array([[1.0], [-1.0]]), np.array([1.0, 0.0])) is None
+
+
+def projection_case(
+    rng: np.random.Generator, least_gap: float = 0.005
+) -> tuple[PotentialField, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A configuration of TEST2 whose every gap exceeds ``least_gap`` [m], one within 5 cm, a random full step and its box."""
+    field = PAPER_SETUP.make_field(TEST2)
+    while True:
+        q = rng.normal(scale=0.3, size=15)
+        if least_gap < np.min(compute_damper_rows(field, q)[0]) < 0.05:
+            break
+    step = rng.uniform(-0.02, 0.02, 15)
+    return field, q, step, np.full(15, -0.02), np.full(15, 0.02)
+
+
+def test_damper_projection_is_the_nearest_step_that_meets_every_bound(rng: np.random.Generator) -> None:
+    # Every gap beyond d_s, where the projection's bounds are the damper's.
+    fraction, security = 0.5, 0.005
+    turned = 0
+    for _ in range(40):
+        field, q, step, low, high = projection_case(rng)
+        projected = compute_damper_projection(field, q, step, low, high, fraction, security)
+        assert projected is not None
+        gaps, rows = compute_damper_rows(field, q)
+        bounds = fraction * np.maximum(gaps - security, 0.0)
+        assert np.all(rows @ projected <= bounds + 1e-12) and np.all((low <= projected) & (projected <= high))
+        # Checked by a second method: the same bounds by finite differences of the distances.
+        assert np.all(gap_closing(field, q, projected).ravel() <= bounds + 1e-6)
+        if np.array_equal(projected, step):
+            continue
+        turned += 1
+        # The scale's step meets the same bounds, so the projection is at least as near the proposed one.
+        scaled = compute_damper_scale(field, q, step, fraction, security) * step
+        assert np.linalg.norm(projected - step) <= np.linalg.norm(scaled - step) + 1e-12
+        # And a general solver finds none nearer.
+        constraints = [
+            {"type": "ineq", "fun": lambda y, r=rows, b=bounds: b - r @ y, "jac": lambda y, r=rows: -r},
+        ]
+        second = minimize(
+            lambda y, p=step: (y - p) @ (y - p),
+            np.zeros(15),
+            jac=lambda y, p=step: 2 * (y - p),
+            bounds=list(zip(low, high, strict=True)),
+            constraints=constraints,
+            method="SLSQP",
+            options={"ftol": 1e-14, "maxiter": 500},
+        )
+        assert second.success
+        assert np.linalg.norm(projected - step) <= np.linalg.norm(second.x - step) + 1e-7
+    assert turned >= 10, "too few steps needed projecting: the checks above were nearly empty"
+
+
+def test_within_the_security_distance_the_projected_step_opens_the_gap_again(rng: np.random.Generator) -> None:
+    fraction, security = 0.5, 0.05  # a wide d_s, so that random configurations fall within it
+    opened = 0
+    for _ in range(20):
+        field, q, step, low, high = projection_case(rng, least_gap=0.0)
+        gaps, rows = compute_damper_rows(field, q)
+        if np.min(gaps) >= security:
+            continue
+        projected = compute_damper_projection(field, q, step, low, high, fraction, security)
+        assert projected is not None
+        restoring = fraction * (gaps - security)
+        damper = fraction * np.maximum(gaps - security, 0.0)
+        assert np.all(rows @ projected <= damper + 1e-12)  # always the damper's bounds
+        if np.all(rows @ projected <= restoring + 1e-12):
+            opened += 1
+            within = gaps < security
+            assert np.all(gap_closing(field, q, projected).ravel()[within] < 0.0)  # every gap within d_s opens
+    assert opened >= 5, f"only {opened} cases opened their gaps: the check above was nearly empty"
+
+
+def test_damper_projection_passes_a_safe_step_and_refuses_contact_and_a_bad_box() -> None:
+    field = PAPER_SETUP.make_field(TEST2)
+    q, low, high = np.zeros(15), np.full(15, -0.02), np.full(15, 0.02)
+    step = np.full(15, 1e-4)
+    np.testing.assert_array_equal(compute_damper_projection(field, q, step, low, high, 0.5), step)
+    with pytest.raises(ValueError, match=r"low\[3\] = 0.01 must be <= 0"):
+        compute_damper_projection(field, q, step, np.where(np.arange(15) == 3, 0.01, -0.02), high)
+    chain = planar_arm(2, link_length=1.0)
+    inside = PotentialField(chain, np.array([0.5, 0.5, 0.0]), (Sphere(np.array([0.0, 1.0, 0.0]), 0.1),))
+    assert compute_damper_projection(inside, np.array([0.0, np.pi / 2]), np.zeros(2), np.full(2, -0.1), np.full(2, 0.1)) is None

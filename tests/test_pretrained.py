@@ -44,6 +44,8 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
     assert "## Retrain" in markdown and "--episodes 3` (test seeds" in markdown
     # An agent scored behind the filter: the card's command says so, so that it reproduces the figures.
     assert "--episodes 3 --safety-filter` (test seeds" in model_card_markdown({**card, "safety_filter": True})
+    projected = model_card_markdown({**card, "safety_filter": "project"})
+    assert "--episodes 3 --safety-filter project` (test seeds" in projected and "safety filter on, projecting" in projected
     name, _ = load_agent("pretrained:tiny")
     assert name == "ppo"
     with pytest.raises(ValueError, match="no pretrained agent 'huge'; shipped: tiny"):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -9,6 +11,16 @@ import pytest
 from agents.evaluation import RandomPolicy
 from gym_newtonpf.expert import DAMPER_FRACTION
 from gym_newtonpf.safety_filter import SECURITY_DISTANCE, SafetyFilter
+
+
+def assert_within_the_damper_bound(base: Any, filtered: np.ndarray) -> None:
+    """The damper's promise for ``filtered`` at ``base``'s state, checked by a second method: the gaps' rates of
+    change by central differences of the distances."""
+    q, step = base.joint_angles, filtered.astype(np.float64) * base.max_joint_step
+    gaps = base.field.compute_obstacle_distances(q) - base.potential_params.obstacles.rho0
+    h = 1e-4
+    rate = (base.field.compute_obstacle_distances(q + h * step) - base.field.compute_obstacle_distances(q - h * step)) / (2 * h)
+    assert np.all(-rate <= DAMPER_FRACTION * np.maximum(gaps - SECURITY_DISTANCE, 0.0) + 1e-6)
 
 
 def test_a_safe_action_passes_unchanged() -> None:
@@ -34,14 +46,7 @@ def test_the_filter_only_shortens_and_keeps_every_gap_from_closing_too_fast(rng:
             assert 0.0 <= scale <= 1.0
             np.testing.assert_allclose(filtered, scale * action, rtol=1e-6, atol=1e-7)  # the same direction, not longer
             acted += scale < 1.0
-            # The damper's promise, checked by a second method: the gaps' rates of change by central differences.
-            q, step = base.joint_angles, filtered.astype(np.float64) * base.max_joint_step
-            gaps = base.field.compute_obstacle_distances(q) - base.potential_params.obstacles.rho0
-            h = 1e-4
-            rate = (base.field.compute_obstacle_distances(q + h * step) - base.field.compute_obstacle_distances(q - h * step)) / (
-                2 * h
-            )
-            assert np.all(-rate <= DAMPER_FRACTION * np.maximum(gaps - SECURITY_DISTANCE, 0.0) + 1e-6)
+            assert_within_the_damper_bound(base, filtered)
             _, _, terminated, truncated, _ = env.step(filtered)  # the filter's own step would do the same
             if terminated or truncated:
                 break
@@ -201,3 +206,57 @@ def test_her_relabelling_pays_the_penalty_as_the_step_did() -> None:
     with pytest.raises(ValueError, match=r"needs each step's info\['safety_filter_scale'\]"):
         compute_reward(goals[0], desired[0], {key: value for key, value in infos[0].items() if key != "safety_filter_scale"})
     env.close()
+
+
+def test_the_projecting_filter_passes_a_safe_action_and_keeps_every_gap_from_closing_too_fast(
+    rng: np.random.Generator,
+) -> None:
+    env = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"), mode="project")
+    base = env.unwrapped
+    env.reset(seed=0)
+    action = np.full(15, 1e-3, dtype=np.float32)
+    filtered, scale = env.filter(action)
+    assert scale == 1.0 and filtered is action
+    turned = 0
+    for seed in range(4):
+        env.reset(seed=seed)
+        for _ in range(25):
+            action = rng.uniform(-1.0, 1.0, 15).astype(np.float32)
+            filtered, scale = env.filter(action)
+            assert np.all(np.abs(filtered) <= 1.0)
+            turned += not np.allclose(filtered, scale * action, rtol=1e-6, atol=1e-7)
+            assert_within_the_damper_bound(base, filtered)  # the same bound as the scale's
+            _, _, terminated, truncated, info = env.step(action)
+            np.testing.assert_allclose(info["safety_filter_change"], np.max(np.abs(filtered - action)), atol=1e-7)
+            if terminated or truncated:
+                break
+    assert turned > 0, "no action was turned: the projection was never exercised"
+    env.close()
+
+
+def test_the_projecting_filter_lets_an_arm_pressed_at_its_security_distance_slide() -> None:
+    from controllers.damper import compute_gap_rows
+
+    env = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"))
+    base = env.unwrapped
+    env.reset(seed=900_003)
+    for _ in range(120):  # full speed straight at the nearest obstacle, every tick, until held at d_s
+        gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+        push = np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
+        env.step(push)
+    gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+    assert np.min(gaps) == pytest.approx(SECURITY_DISTANCE, abs=1e-4)
+    push = np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
+    stopped, _ = env.filter(push)
+    projecting = SafetyFilter(env.env, mode="project")
+    slid, _ = projecting.filter(push)
+    # Scaled, the push is all but stopped; projected, it keeps what does not close the gap.
+    assert np.max(np.abs(stopped)) < 0.05 and np.max(np.abs(slid)) > 0.5, (stopped, slid)
+    env.close()
+
+
+def test_the_filter_refuses_an_unknown_mode_and_a_penalty_it_cannot_measure() -> None:
+    with pytest.raises(ValueError, match=r"mode must be one of 'scale', 'project', got 'slide'"):
+        SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"), mode="slide")
+    with pytest.raises(ValueError, match=r"intervention_penalty 0\.001 works with mode 'scale' only"):
+        SafetyFilter(gym.make("NewtonPF/PlanarReachTest2-v1"), mode="project", intervention_penalty=0.001)
