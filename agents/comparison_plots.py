@@ -118,7 +118,7 @@ def plot_success_vs_clearance(rows: Sequence[dict[str, Any]], path: Path, sweep:
 
 def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], path: Path) -> Path | None:
     """Validation success and p10 clearance against env steps per trained method; ``None`` without trained cells."""
-    from agents.comparison_report import row_key
+    from agents.comparison_report import key_of_row, row_key
 
     # Runs measured in env steps: a waypoint run's one record counts training scenes instead.
     trained = [
@@ -145,7 +145,7 @@ def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dic
                     if row["figures"][name] is not None:
                         ax.axhline(scale * row["figures"][name]["mean"], color=colours[label], ls=":", lw=1, label=label)
                 continue
-            runs = [d for d in trained if row_key(d) == (env_id, row["method"], row["safety_filter"])]
+            runs = [d for d in trained if row_key(d) == key_of_row(row)]
             if not runs:
                 continue
             length = min(len(d["training"]["metrics"]) for d in runs)
@@ -169,7 +169,7 @@ def plot_learning_curves(documents: Sequence[dict[str, Any]], rows: Sequence[dic
 
 def plot_clearances(documents: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """Box plots of the episode-minimum clearance [mm] per method, one panel per env."""
-    from agents.comparison_report import row_key
+    from agents.comparison_report import key_of_row, row_key
 
     plt = _pyplot()
     envs = _envs(rows)
@@ -179,7 +179,7 @@ def plot_clearances(documents: Sequence[dict[str, Any]], rows: Sequence[dict[str
         for row in rows:
             if row["env_id"] != env_id:
                 continue
-            key = (row["env_id"], row["method"], row["safety_filter"])
+            key = key_of_row(row)
             values = [
                 1000 * e["min_clearance"]
                 for d in documents
@@ -237,7 +237,7 @@ def _best_learned(rows: Sequence[dict[str, Any]], env_id: str) -> dict[str, Any]
 def write_side_by_side_gif(documents: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], path: Path) -> Path | None:
     """The expert and the best learned agent on one scene of the hardest env, side by side; ``None`` if either is missing."""
     from agents.comparison import CONTROLLER_METHODS
-    from agents.comparison_report import row_key
+    from agents.comparison_report import key_of_row, row_key
     from agents.evaluation import make_env, make_policy, wrap_env
     from agents.loading import load_agent, read_agent_card
     from gym_newtonpf.recording import episode_frames, write_video
@@ -248,11 +248,11 @@ def write_side_by_side_gif(documents: Sequence[dict[str, Any]], rows: Sequence[d
         finished = [d for d in documents if d["status"] == "done"]
         # The reactive expert first: it is the one with the local minima that a learned agent may avoid.
         expert = next(
-            (d for name in ("newton_reactive", "newton") for d in finished if row_key(d) == (env_id, name, False)), None
+            (d for name in ("newton_reactive", "newton") for d in finished if row_key(d) == (env_id, name, False, None)), None
         )
         if best is None or expert is None:
             continue
-        agent_doc = next(d for d in finished if row_key(d) == (env_id, best["method"], best["safety_filter"]))
+        agent_doc = next(d for d in finished if row_key(d) == key_of_row(best))
         expert_success = {e["seed"]: e["success"] for e in expert["summary"]["per_episode"]}
         seeds = [e["seed"] for e in agent_doc["summary"]["per_episode"]]
         wins = [

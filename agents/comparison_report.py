@@ -102,12 +102,21 @@ def figure(cells: Sequence[dict[str, Any]], name: str, seed: int = 0) -> dict[st
     return {"mean": estimate, "ci95": [low, high]}
 
 
-def row_key(document: dict[str, Any]) -> tuple[str, str, bool | str]:
-    """The row a cell's result belongs to: env, method, safety filter (:func:`~agents.evaluation.safety_filter_setting`)."""
+RowKey = tuple[str, str, bool | str, str | None]
+
+
+def row_key(document: dict[str, Any]) -> RowKey:
+    """The row a cell's result belongs to: env, method, safety filter (:func:`~agents.evaluation.safety_filter_setting`)
+    and, for a shipped agent, its name (one algorithm may ship twice, behind either filter)."""
     from agents.evaluation import safety_filter_setting
 
     cell = document["cell"]
-    return cell["env_id"], cell["method"], safety_filter_setting(cell["safety_filter"])
+    return cell["env_id"], cell["method"], safety_filter_setting(cell["safety_filter"]), cell.get("pretrained")
+
+
+def key_of_row(row: dict[str, Any]) -> RowKey:
+    """The :func:`row_key` of a row of :func:`build_rows`."""
+    return row["env_id"], row["method"], row["safety_filter"], row["pretrained"]
 
 
 def filter_label(setting: bool | str) -> str:
@@ -131,18 +140,19 @@ def _budget(documents: Sequence[dict[str, Any]]) -> str:
 
 
 def build_rows(documents: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per env x method x filter, in the cells' order, with every figure of :data:`FIGURES`."""
-    groups: dict[tuple[str, str, bool | str], list[dict[str, Any]]] = {}
+    """One row per env x method x filter (x shipped agent), in the cells' order, with every figure of :data:`FIGURES`."""
+    groups: dict[RowKey, list[dict[str, Any]]] = {}
     for document in documents:
         groups.setdefault(row_key(document), []).append(document)
     rows = []
-    for (env_id, method, safety_filter), members in groups.items():
+    for (env_id, method, safety_filter, pretrained), members in groups.items():
         done = [d for d in members if d["status"] == "done"]
         row: dict[str, Any] = {
             "env_id": env_id,
             "method": method,
             "kind": members[0]["kind"],
             "safety_filter": safety_filter,
+            "pretrained": pretrained,
             "seeds": [d["cell"]["seed"] for d in done],
             "episodes": len(done[0]["summary"]["per_episode"]) if done else 0,
             "failed": [{"seed": d["cell"]["seed"], "error": d.get("error")} for d in members if d["status"] != "done"],

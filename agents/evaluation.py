@@ -367,9 +367,11 @@ def safety_filter_setting(value: bool | str | None) -> bool | str:
     Raises:
         ValueError: If ``value`` is none of ``None``, a bool or one of the modes.
     """
-    if value is None or value is False:
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if value is None:
         return False
-    if value is True or value == "scale":
+    if value == "scale":
         return True
     if value == "project":
         return "project"

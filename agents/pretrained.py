@@ -141,7 +141,8 @@ def package_agent(
 
     Raises:
         ValueError: If the run lacks the model, its config or agent card, the evaluation is not
-            of this agent, or the model exceeds :data:`MAX_MODEL_BYTES`.
+            of this agent or not behind the safety filter it trained behind, or the model exceeds
+            :data:`MAX_MODEL_BYTES`.
     """
     config_file, card_file, model_file = run / "config.json", run / AGENT_CARD, run / model
     for path in (config_file, card_file, model_file, evaluation):
@@ -153,6 +154,14 @@ def package_agent(
     summary: dict[str, Any] = json.loads(evaluation.read_text())
     if not str(summary.get("controller", "")).startswith("agent:") or summary.get("env_id") != config["env_id"]:
         raise ValueError(f"{evaluation} is not an evaluation of an agent on {config['env_id']}")
+    # The card's setting is both how its figures were made and the filter `newtonpf compare` scores it behind.
+    trained = safety_filter_setting(config.get("safety_filter", False))
+    tested = safety_filter_setting(summary.get("safety_filter", False))
+    if tested != trained:
+        raise ValueError(
+            f"{evaluation} scored the agent with safety_filter {tested!r}, but it trained with {trained!r}; "
+            "score it behind the filter it trained behind"
+        )
     folder = destination / name
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(model_file, folder / "model.zip")

@@ -172,9 +172,11 @@ def compute_gap_rows(field: PotentialField, q: ArrayLike) -> tuple[NDArray[np.fl
     return gap_rows_kernel(q, model, kinds, field.params.obstacles.rho0)  # type: ignore[no-any-return]
 
 
-#: Each projected bound is tightened by this share of the most its row could close in one step, so that rounding
-#: cannot leave the projected step a hair over a bound of zero, where the damper's scale would fall to 0.
+#: Each projected bound is tightened by this share of the most its row could close in one step, so that the
+#: projection's rounding cannot leave its step a hair over a bound of zero, where the damper's scale would fall to 0.
 PROJECTION_SLACK = 1e-9
+#: Relative tolerance within which :func:`least_distance` accepts its answer as meeting a constraint.
+LDP_TOLERANCE = 1e-12
 
 
 @jit
@@ -221,7 +223,8 @@ def least_distance(g: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np
 
     Lawson and Hanson's least-distance programming (*Solving Least Squares Problems*, 1974, ch. 23): with
     :math:`u \\ge 0` the non-negative least-squares solution of :math:`[G^\\top; h^\\top]\\, u = e_{n+1}` and
-    :math:`r` its residual, :math:`x = -r_{1..n} / r_{n+1}`, and :math:`r = 0` means the constraints are infeasible.
+    :math:`r` its residual, :math:`x = -r_{1..n} / r_{n+1}`, and :math:`r = 0` means the constraints are infeasible;
+    an answer that does not meet them (within :data:`LDP_TOLERANCE`) is refused as well.
     SciPy has no quadratic-programming solver, and its SLSQP reaches this same reduction through a general
     nonlinear interface at many times the cost, so we reduce to its ``nnls`` directly.
 
@@ -233,11 +236,19 @@ def least_distance(g: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np
     system = np.vstack([g.T, h[None, :]])
     target = np.zeros(n + 1)
     target[n] = 1.0
-    weights, _ = nnls(system, target, maxiter=max(50 * m, 100))
-    residual = system @ weights - target
-    if not residual[n] < -1e-12:
+    try:
+        weights, _ = nnls(system, target, maxiter=max(50 * m, 100))
+    except RuntimeError:  # the iteration limit: no answer to trust
         return None
-    return np.asarray(-residual[:n] / residual[n], dtype=np.float64)
+    residual = system @ weights - target
+    if not residual[n] < 0.0:
+        return None
+    x = np.asarray(-residual[:n] / residual[n], dtype=np.float64)
+    # The residual test alone is exact only at the optimum: on constraints infeasible by a hair, NNLS stops short
+    # with a small residual[n] and x far off, so the answer is checked against the constraints themselves.
+    if not np.all(g @ x >= h - LDP_TOLERANCE * (1.0 + np.abs(h))):
+        return None
+    return x
 
 
 def compute_damper_projection(
@@ -281,7 +292,8 @@ def compute_damper_projection(
 
     Returns:
         ``(n,)`` the projected step [rad], which meets the damper's bounds: equal to ``step`` when that meets
-        every bound, ``None`` when ``q`` is
+        every restoring bound (so within :math:`d_s` a step that only holds a gap, the zero step too, is changed
+        to open it), ``None`` when ``q`` is
         inside a zone or touches one (a gap at or below zero), where no step is judged safe.
 
     Raises:

@@ -29,8 +29,9 @@ the gap, and a policy that does not cancel that share exactly makes no progress 
 projecting filter instead passes the joint step nearest to the action's that meets every pair's
 bound (:func:`controllers.damper.compute_damper_projection`, the projection of a control-barrier-function
 safety filter), so the arm slides along the obstacle, and then scales that step as above, which certifies it
-near contact. It may turn an action, and may let a pair that was opening close, within its bound; the
-bounds, and what the scale filter guarantees, hold as before. ``info["safety_filter_change"]`` reports
+near contact. It may turn an action, and may let a pair that was opening close, within its bound; within
+:math:`d_s` it asks the step to open the gap again, so it changes even an action that would only hold
+a gap there. The damper's bounds, and what the scale filter guarantees, hold as before. ``info["safety_filter_change"]`` reports
 :math:`\lVert a' - a \rVert_\infty` in either mode.
 
 **Training to do without it** (``intervention_penalty`` :math:`\kappa > 0`). A policy

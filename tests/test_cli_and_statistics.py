@@ -6,11 +6,12 @@ import json
 import re
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from agents.cli import main
-from agents.evaluation import evaluate
+from agents.evaluation import evaluate, wrap_env
 from agents.statistics import bootstrap_interval, half_width, wilson_interval
 
 
@@ -115,6 +116,8 @@ def test_eval_records_which_safety_filter_it_ran_behind(tmp_path: Path) -> None:
         arguments = ["eval", "--env", "NewtonPF/PlanarReachTest2-v1", "--controller", "random", "--episodes", "1"]
         assert main([*arguments, *flags, "--json", str(out), "--quiet"]) == 0
         assert json.loads(out.read_text())["safety_filter"] == recorded, flags
+    for setting, mode in ((True, "scale"), ("scale", "scale"), ("project", "project")):
+        assert wrap_env(gym.make("NewtonPF/PlanarReachTest2-v1"), None, setting).mode == mode
     with pytest.raises(ValueError, match=r"safety_filter must be a bool or one of 'scale', 'project', got 'on'"):
         evaluate("NewtonPF/PlanarReachTest2-v1", "zero", episodes=1, seed=0, progress=False, safety_filter="on")
 

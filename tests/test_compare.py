@@ -12,6 +12,7 @@ import pytest
 from agents import comparison
 from agents.comparison import Cell, Settings, build_cells, run_comparison, write_outputs
 from agents.comparison_report import FIGURES, build_rows, figure
+from agents.seeds import TEST_SEED
 from agents.statistics import bootstrap_interval
 
 EASY = "NewtonPF/PlanarReachEasy-v1"
@@ -262,6 +263,24 @@ def test_learning_curves_leave_out_runs_not_measured_in_env_steps(tmp_path: Path
     ppo = document("ppo", [{"timesteps": t, "success_rate": 0.0, "min_clearance_p10": 0.01} for t in (10, 20)])
     path = plot_learning_curves([waypoint, ppo], build_rows([waypoint, ppo]), tmp_path / "curves.png")
     assert path is not None and path.stat().st_size > 0
+
+
+def test_two_shipped_agents_of_one_algorithm_keep_their_own_rows() -> None:
+    from agents.comparison_report import format_markdown, format_table
+
+    def document(name: str, setting: bool | str, success: bool) -> dict[str, Any]:
+        episodes = [{"seed": 1, "success": success, "collision": False, "steps": 5, "min_clearance": 0.03, "path_length": 1.0,
+                     "oscillation_index": 0.0, "cost": 0.0, "median_step_time_us": 1.0, "p95_step_time_us": 2.0}]  # fmt: skip
+        cell = {"env_id": EASY, "method": "ppo_ee_goal", "seed": 0, "safety_filter": setting, "pretrained": name}
+        return {"cell": cell, "kind": "trained", "status": "done", "summary": {"per_episode": episodes}}
+
+    # Both scored without a filter ("--safety-filter both"): one row each, not one row of two seeds.
+    rows = build_rows([document("a", False, True), document("b", False, False), document("b", "project", True)])
+    expected = [("a", False, [0]), ("b", False, [0]), ("b", "project", [0])]
+    assert [(r["pretrained"], r["safety_filter"], r["seeds"]) for r in rows] == expected
+    assert [r["figures"]["success"]["mean"] for r in rows] == [1.0, 0.0, 1.0]
+    assert "| ppo_ee_goal | project |" in format_markdown(rows, {"episodes": 1, "test_seed": TEST_SEED})
+    assert " project " in format_table(rows).splitlines()[-1]
 
 
 def test_the_run_folder_depends_on_training_inputs_only() -> None:

@@ -155,6 +155,12 @@ def test_least_distance_agrees_with_slsqp_and_detects_infeasibility(rng: np.rand
         np.testing.assert_allclose(x, second.x, atol=1e-6)
     # x >= 1 and -x >= 0 have no solution.
     assert least_distance(np.array([[1.0], [-1.0]]), np.array([1.0, 0.0])) is None
+    # Nor do constraints that contradict one another by a hair, where NNLS stops short of its optimum.
+    for margin in np.geomspace(1e-9, 1e-3, 40):
+        g = rng.normal(size=(8, 5))
+        h = g @ rng.normal(size=5) - rng.uniform(0.0, 1.0, 8)
+        g, h = np.vstack([g, -g[:1]]), np.concatenate([h, -h[:1] + margin])  # g_0 x >= h_0 and g_0 x <= h_0 - margin
+        assert least_distance(g, h) is None, margin
 
 
 def projection_case(

@@ -33,6 +33,9 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
     train(RunSpec("ppo", env_id, 0, run, config=config, eval_freq=128, eval_episodes=1), progress=False)
     summary = evaluate(env_id, "agent", 3, TEST_SEED, agent=str(run / "best_model.zip"), progress=False)
     (tmp_path / "eval.json").write_text(json.dumps(summary))
+    (tmp_path / "eval_project.json").write_text(json.dumps({**summary, "safety_filter": "project"}))
+    with pytest.raises(ValueError, match=r"scored the agent with safety_filter 'project', but it trained with False"):
+        package_agent(run, "tiny", tmp_path / "eval_project.json", destination=tmp_path / "unused")
     monkeypatch.setattr(agents.loading, "PRETRAINED_DIR", tmp_path / "pretrained")
     folder = package_agent(run, "tiny", tmp_path / "eval.json", destination=tmp_path / "pretrained")
     assert pretrained_names() == ["tiny"]

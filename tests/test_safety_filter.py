@@ -217,7 +217,8 @@ def test_the_projecting_filter_passes_a_safe_action_and_keeps_every_gap_from_clo
     action = np.full(15, 1e-3, dtype=np.float32)
     filtered, scale = env.filter(action)
     assert scale == 1.0 and filtered is action
-    turned = 0
+    scaling = SafetyFilter(env.env)  # the same env, behind the scale
+    turned = nearer = 0
     for seed in range(4):
         env.reset(seed=seed)
         for _ in range(25):
@@ -225,12 +226,19 @@ def test_the_projecting_filter_passes_a_safe_action_and_keeps_every_gap_from_clo
             filtered, scale = env.filter(action)
             assert np.all(np.abs(filtered) <= 1.0)
             turned += not np.allclose(filtered, scale * action, rtol=1e-6, atol=1e-7)
+            gaps = base.field.compute_obstacle_distances(base.joint_angles) - base.potential_params.obstacles.rho0
+            if np.min(gaps) > SECURITY_DISTANCE:
+                # Beyond d_s both meet the same bounds, and the projection keeps at least as much of the action.
+                scaled, _ = scaling.filter(action)
+                change, scale_change = np.linalg.norm(filtered - action), np.linalg.norm(scaled - action)
+                assert change <= scale_change + 1e-6
+                nearer += change < scale_change - 1e-3
             assert_within_the_damper_bound(base, filtered)  # the same bound as the scale's
             _, _, terminated, truncated, info = env.step(action)
             np.testing.assert_allclose(info["safety_filter_change"], np.max(np.abs(filtered - action)), atol=1e-7)
             if terminated or truncated:
                 break
-    assert turned > 0, "no action was turned: the projection was never exercised"
+    assert turned >= 10 and nearer >= 10, (turned, nearer)  # the projection was exercised, and kept more
     env.close()
 
 
