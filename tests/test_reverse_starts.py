@@ -199,4 +199,4 @@ def test_a_refused_filter_penalty_leaves_no_run_behind_and_the_command_line_pass
     monkeypatch.setattr(agents.training, "train_any", lambda *args, **kwargs: given.update(kwargs) or {})
     argv = ["train", "--algo", "ppo", "--env", ENV_ID, "--out", str(out), "--safety-filter", "--filter-penalty", "0.002"]
     assert main(argv) == 0
-    assert given["filter_penalty"] == 0.002 and given["safety_filter"] is True
+    assert given["filter_penalty"] == 0.002 and given["safety_filter"] == "scale"  # the mode; RunSpec stores it as True
