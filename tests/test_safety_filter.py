@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from agents.evaluation import RandomPolicy
+from controllers.damper import compute_gap_rows
 from gym_newtonpf.expert import DAMPER_FRACTION
 from gym_newtonpf.safety_filter import SECURITY_DISTANCE, SafetyFilter
 
@@ -104,19 +105,20 @@ def test_the_filter_leaves_out_a_joint_held_at_its_limit() -> None:
     env.close()
 
 
-def test_the_filter_holds_a_policy_that_keeps_pushing_at_its_security_distance() -> None:
-    from controllers.damper import compute_gap_rows
+def push_at_the_nearest_obstacle(base: Any) -> np.ndarray:
+    """Full speed straight at the obstacle nearest to any link of ``base``'s arm: each joint's sign of its closing row."""
+    gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+    return np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
 
+
+def test_the_filter_holds_a_policy_that_keeps_pushing_at_its_security_distance() -> None:
     outcomes = {}
     for security in (0.0, SECURITY_DISTANCE):
         env = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"), security_distance=security)
         base = env.unwrapped
         env.reset(seed=900_003)
         for _ in range(120):
-            # Full speed straight at the nearest obstacle, every tick.
-            gaps, rows = compute_gap_rows(base.field, base.joint_angles)
-            action = np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
-            _, _, terminated, _, info = env.step(action)
+            _, _, terminated, _, info = env.step(push_at_the_nearest_obstacle(base))  # every tick
             if terminated:
                 break
         outcomes[security] = (info["collision"], info["episode_min_clearance"])
@@ -243,18 +245,14 @@ def test_the_projecting_filter_passes_a_safe_action_and_keeps_every_gap_from_clo
 
 
 def test_the_projecting_filter_lets_an_arm_pressed_at_its_security_distance_slide() -> None:
-    from controllers.damper import compute_gap_rows
-
     env = SafetyFilter(gym.make("NewtonPF/PlanarReach-v1"))
     base = env.unwrapped
     env.reset(seed=900_003)
-    for _ in range(120):  # full speed straight at the nearest obstacle, every tick, until held at d_s
-        gaps, rows = compute_gap_rows(base.field, base.joint_angles)
-        push = np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
-        env.step(push)
-    gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+    for _ in range(120):  # until held at d_s
+        env.step(push_at_the_nearest_obstacle(base))
+    gaps, _ = compute_gap_rows(base.field, base.joint_angles)
     assert np.min(gaps) == pytest.approx(SECURITY_DISTANCE, abs=1e-4)
-    push = np.sign(rows[int(np.argmin(gaps))]).astype(np.float32)
+    push = push_at_the_nearest_obstacle(base)
     stopped, _ = env.filter(push)
     projecting = SafetyFilter(env.env, mode="project")
     slid, _ = projecting.filter(push)
