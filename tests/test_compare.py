@@ -55,6 +55,7 @@ def test_build_cells_orders_controllers_then_learned_and_names_bad_input() -> No
     assert [(c.method, c.pretrained, c.kind, c.safety_filter) for c in shipped] == [
         ("ppo", "ppo-easy", "pretrained", False),
         ("ppo_ee_goal", "ppo-ee-goal-easy", "pretrained", True),  # shipped from behind the filter: scored behind it
+        ("ppo_ee_goal", "ppo-ee-goal-project-easy", "pretrained", "project"),  # and behind the projecting one
         ("ppo_ee_shape", "ppo-ee-shape-easy", "pretrained", True),
     ]
     both = build_cells([EASY], ["ppo_ee_shape"], [], safety_filter="both", pretrained=True)
