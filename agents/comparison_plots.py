@@ -60,8 +60,12 @@ def _label(row: dict[str, Any]) -> str:
 def _colours(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     plt = _pyplot()
     labels = list(dict.fromkeys(_label(r) for r in rows))
-    cycle = plt.get_cmap("tab10")
-    return {label: cycle(i % 10) for i, label in enumerate(labels)}
+    # tab20's even entries are tab10's colours, its odd ones their lighter twins: the first ten methods get tab10 and
+    # the next ten its twins, so that a comparison of every shipped agent and controller (more than ten methods)
+    # still gives each its own colour.
+    cycle = plt.get_cmap("tab20")
+    order = [*range(0, 20, 2), *range(1, 20, 2)]
+    return {label: cycle(order[i % 20]) for i, label in enumerate(labels)}
 
 
 def _envs(rows: Sequence[dict[str, Any]]) -> list[str]:

@@ -266,6 +266,16 @@ def test_learning_curves_leave_out_runs_not_measured_in_env_steps(tmp_path: Path
     assert path is not None and path.stat().st_size > 0
 
 
+def test_every_method_of_a_full_comparison_gets_its_own_colour() -> None:
+    from agents.comparison_plots import _colours
+
+    # Five controllers and the shipped agents' methods and filters: more than ten labels, as the published plot has.
+    rows = [{"method": f"method_{i}", "safety_filter": (False, True, "project")[i % 3]} for i in range(20)]
+    colours = _colours(rows)
+    assert len(colours) == 20
+    assert len(set(colours.values())) == 20
+
+
 def test_two_shipped_agents_of_one_algorithm_keep_their_own_rows() -> None:
     from agents.comparison_report import format_markdown, format_table
 
