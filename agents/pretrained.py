@@ -22,6 +22,7 @@ from typing import Any
 
 from agents.evaluation import format_rate, safety_filter_setting
 from agents.loading import AGENT_CARD, PRETRAINED_DIR
+from agents.reselection import RESELECTED_MODEL, RESELECTION_JSON
 from agents.training import validation_score
 from agents.zoo_config import CONFIG_DIR, config_path, read_entry
 
@@ -73,7 +74,21 @@ def _shipped_config(config: dict[str, Any]) -> Path | None:
 
 
 def _chosen_at(run: Path, model: str) -> str:
-    """For a best-validation model, the env steps of the validation that chose it (``metrics.json``)."""
+    """For a best-validation or reselected model, the env steps of the checkpoint and what chose it.
+
+    A best-validation model's steps come from ``metrics.json``, a reselected one's from ``reselection.json``
+    (``newtonpf reselect``, :mod:`agents.reselection`).
+    """
+    if model == RESELECTED_MODEL:
+        reselection = run / RESELECTION_JSON
+        if not reselection.is_file():
+            return ""
+        document = json.loads(reselection.read_text())
+        return (
+            f"; the shipped model is the checkpoint `newtonpf reselect` chose, at {int(document['chosen']):,} steps: the"
+            f" best of the run's top {document['top']} validated checkpoints on {document['episodes']} further"
+            " validation scenes"
+        )
     metrics = run / "metrics.json"
     if model != "best_model.zip" or not metrics.is_file():
         return ""

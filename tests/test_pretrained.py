@@ -15,6 +15,7 @@ from agents.pretrained import (
     CHECK_EPISODES,
     CHECK_TOLERANCE,
     MAX_MODEL_BYTES,
+    _chosen_at,
     _portable_command,
     episode_outcomes,
     model_card_markdown,
@@ -61,6 +62,19 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
 def test_outcomes_are_one_letter_per_episode() -> None:
     success, collision, timeout = ({"success": s, "collision": c} for s, c in ((True, False), (False, True), (False, False)))
     assert episode_outcomes([success, collision, timeout, timeout]) == "SCTT"
+
+
+def test_a_cards_budget_says_which_checkpoint_ships_and_what_chose_it(tmp_path: Path) -> None:
+    from agents.reselection import RESELECTED_MODEL, RESELECTION_JSON
+
+    records = [{"timesteps": t, "success_rate": r, "collision_rate": 0.0} for t, r in ((100, 0.5), (200, 0.7), (300, 0.7))]
+    (tmp_path / "metrics.json").write_text(json.dumps(records))
+    assert _chosen_at(tmp_path, "best_model.zip").endswith("its best validation checkpoint, at 200 steps")
+    assert _chosen_at(tmp_path, RESELECTED_MODEL) == ""  # not reselected: nothing to say
+    (tmp_path / RESELECTION_JSON).write_text(json.dumps({"chosen": 300, "top": 5, "episodes": 300}))
+    chosen = _chosen_at(tmp_path, RESELECTED_MODEL)
+    assert "`newtonpf reselect` chose, at 300 steps" in chosen and "top 5" in chosen and "300 further" in chosen
+    assert _chosen_at(tmp_path, "model.zip") == ""
 
 
 def test_a_cards_command_retrains_into_runs_name_wherever_the_run_was() -> None:
