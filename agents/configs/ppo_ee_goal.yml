@@ -4,7 +4,7 @@
 # the goal and the arm's kinematics, nothing of the obstacles.
 # In rl-baselines3-zoo's format (keyed by env id).
 # Train: newtonpf train --algo ppo_ee_goal --env NewtonPF/PlanarReachEasy-v1 --seed 0 --safety-filter --out runs/ppo_ee_goal_easy
-NewtonPF/PlanarReach-v1: &planar
+NewtonPF/PlanarReachEasy-v1: &planar
   policy: MultiInputPolicy
   env_wrapper: gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal
   n_timesteps: !!float 1e6
@@ -21,5 +21,12 @@ NewtonPF/PlanarReach-v1: &planar
   # the joint bound per mode.
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-1.0)"
 
-NewtonPF/PlanarReachEasy-v1: *planar
+# Medium: the learning rate falls linearly to 0 over the run. At a constant 3e-4, behind the projecting filter, the
+# validation success of two of three seeds peaked at 300,000 steps and then fell by 18 and 32 points; falling, the
+# late checkpoints of two seeds stayed as good as their best, and the reselected ones reached 4.7 and 5.9 points more
+# of the test scenes (README, "A falling learning rate, and the checkpoint chosen on more scenes"). Easy and hard keep
+# the constant rate that their runs were measured with.
+NewtonPF/PlanarReach-v1:
+  <<: *planar
+  learning_rate: lin_3e-4
 NewtonPF/PlanarReachHard-v1: *planar
