@@ -22,10 +22,11 @@ NewtonPF/PlanarReachEasy-v1: &planar
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-1.0)"
 
 # Medium: the learning rate falls linearly to 0 over the run. At a constant 3e-4, behind the projecting filter, the
-# validation success of two of three seeds peaked at 300,000 steps and then fell by 18 and 32 points; falling, the
-# late checkpoints of two seeds stayed as good as their best, and the reselected ones reached 4.7 and 5.9 points more
-# of the test scenes (README, "A falling learning rate, and the checkpoint chosen on more scenes"). Easy and hard keep
-# the constant rate that their runs were measured with.
+# validation success of two of three seeds peaked at 300,000 steps and then fell by 18 and 32 points. Falling, with
+# validation on 100 scenes (--eval-episodes 100) and the checkpoint reselected (newtonpf reselect), seeds 0 and 1
+# reached 72.9 and 65.8 % of the test scenes, 5.9 and 4.7 points above the constant rate's seeds 0 and 1 reselected
+# (two seeds; README, "A falling learning rate, and the checkpoint chosen on more scenes"). Easy and hard keep the
+# constant rate that their runs were measured with.
 NewtonPF/PlanarReach-v1:
   <<: *planar
   learning_rate: lin_3e-4
