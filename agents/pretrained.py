@@ -84,9 +84,10 @@ def _chosen_at(run: Path, model: str) -> str:
         if not reselection.is_file():
             return ""
         document = json.loads(reselection.read_text())
+        # The candidates scored, not the --top asked for: a run that kept fewer checkpoints had fewer to choose from.
         return (
             f"; the shipped model is the checkpoint `newtonpf reselect` chose, at {int(document['chosen']):,} steps: the"
-            f" best of the run's top {document['top']} validated checkpoints on {document['episodes']} further"
+            f" best of the run's top {len(document['candidates'])} validated checkpoints on {document['episodes']} further"
             " validation scenes"
         )
     metrics = run / "metrics.json"

@@ -71,9 +71,11 @@ def test_a_cards_budget_says_which_checkpoint_ships_and_what_chose_it(tmp_path: 
     (tmp_path / "metrics.json").write_text(json.dumps(records))
     assert _chosen_at(tmp_path, "best_model.zip").endswith("its best validation checkpoint, at 200 steps")
     assert _chosen_at(tmp_path, RESELECTED_MODEL) == ""  # not reselected: nothing to say
-    (tmp_path / RESELECTION_JSON).write_text(json.dumps({"chosen": 300, "top": 5, "episodes": 300}))
+    # --top 5 asked for, but the run kept only three checkpoints to score.
+    document = {"chosen": 300, "top": 5, "episodes": 300, "candidates": [{"timesteps": t} for t in (100, 200, 300)]}
+    (tmp_path / RESELECTION_JSON).write_text(json.dumps(document))
     chosen = _chosen_at(tmp_path, RESELECTED_MODEL)
-    assert "`newtonpf reselect` chose, at 300 steps" in chosen and "top 5" in chosen and "300 further" in chosen
+    assert "`newtonpf reselect` chose, at 300 steps" in chosen and "top 3 " in chosen and "300 further" in chosen
     assert _chosen_at(tmp_path, "model.zip") == ""
 
 
