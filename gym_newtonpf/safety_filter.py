@@ -63,7 +63,9 @@ from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
 from gym_newtonpf.reward import PROGRESS_BOUND, RewardParams
 
 #: The filter's security distance :math:`d_s` [m] (:mod:`controllers.damper`): a policy that keeps pushing towards an
-#: obstacle ends this far from its zone rather than in contact, which the environment counts as a collision.
+#: obstacle ends this far from its zone rather than in contact, which the environment counts as a collision. Behind
+#: the projecting filter it may end a little closer: the projection holds :math:`d_s` to first order, and a step
+#: that slides along an obstacle curves into it (the shipped agents' closest approaches there are 1.7 to 2.6 mm).
 SECURITY_DISTANCE = 0.005
 #: How the filter makes an unsafe action safe (module docstring): shorten it, or project it and then shorten it.
 SAFETY_FILTER_MODES = ("scale", "project")
