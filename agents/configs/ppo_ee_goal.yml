@@ -23,10 +23,10 @@ NewtonPF/PlanarReachEasy-v1: &planar
 
 # Medium: the learning rate falls linearly to 0 over the run. At a constant 3e-4, behind the projecting filter, the
 # validation success of two of three seeds peaked at 300,000 steps and then fell by 18 and 32 points. Falling, with
-# validation on 100 scenes (--eval-episodes 100) and the checkpoint reselected (newtonpf reselect), seeds 0 and 1
-# reached 72.9 and 65.8 % of the test scenes, 5.9 and 4.7 points above the constant rate's seeds 0 and 1 reselected
-# (two seeds; README, "A falling learning rate, and the checkpoint chosen on more scenes"). Easy and hard keep the
-# constant rate that their runs were measured with.
+# validation on 100 scenes (--eval-episodes 100) and the checkpoint reselected (newtonpf reselect), seeds 0 to 2
+# reached 72.9, 65.8 and 60.8 % of the test scenes: +5.9, +4.7 and -0.7 points against the constant rate's same seeds
+# reselected, +3.3 on average (README, "A falling learning rate, and the checkpoint chosen on more scenes"). On hard
+# the same three seeds gave +11.5, -1.7 and -7.3 points (+0.8), so hard keeps the constant rate, as easy does.
 NewtonPF/PlanarReach-v1:
   <<: *planar
   learning_rate: lin_3e-4
