@@ -23,8 +23,8 @@ costs the same kind of model runs. A tenth of the scenes is held out of the fit
 to measure how often its pick reaches the goal (:func:`pick_quality`).
 
 Not done: refining the scorer by RL in the env. The model's outcome of a
-route is the env's up to float rounding (and PyBullet's rare joint-limit kick:
-README, "More training scenes"), so a bandit on the env's outcomes would add
+route is the env's up to float rounding (README, "More training scenes", on the
+joint-limit kick that once parted them), so a bandit on the env's outcomes would add
 scenes, not a new signal (four times the scenes, 8,000, lifted validation success
 by 1.0 to 2.4 points: same section); the dense return would be one.
 

@@ -3,7 +3,7 @@ r"""Many bounded Newton steps in one call: the reactive expert's labels for a ba
 Imitation learning asks the expert for its action at many states at once (every
 state a learner visited). :func:`bounded_newton_steps` gives, for configurations
 :math:`q_b` on scenes :math:`f_b`, exactly the step that
-``BoundedController(NewtonController(f_b, step_size), max_joint_step, damper_fraction)``
+``BoundedController(NewtonController(f_b, step_size), max_joint_step, damper_fraction, angle_error)``
 takes from :math:`q_b`: the damped Newton step, scaled so that no joint moves more
 than ``max_joint_step``, stopped at the joint limits, then slowed by the velocity
 damper (:mod:`controllers.bounded`). A state inside a forbidden zone gets a zero
@@ -23,8 +23,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers._jit import jit
-from controllers._validation import check_in_range, check_positive, check_positive_int
-from controllers.damper import damper_scale_kernel
+from controllers._validation import check_in_range, check_non_negative, check_positive, check_positive_int
+from controllers.damper import certify_margin, damper_scale_kernel
 from controllers.field import PotentialField
 from controllers.newton import DampingParams, newton_step_kernel
 
@@ -34,7 +34,20 @@ CHUNK = 128
 
 @jit
 def bounded_newton_steps_kernel(  # type: ignore[no-untyped-def]
-    qs, model, kinds, settings, step_size, max_damping, singular_threshold, max_joint_step, low, high, rho0, fraction, radii
+    qs,
+    model,
+    kinds,
+    settings,
+    step_size,
+    max_damping,
+    singular_threshold,
+    max_joint_step,
+    low,
+    high,
+    rho0,
+    fraction,
+    radii,
+    margin,
 ):
     """``(m, n)`` bounded, limit-stopped, damped Newton steps from the rows of ``qs``, all on one scene."""
     m, n = qs.shape
@@ -57,7 +70,7 @@ def bounded_newton_steps_kernel(  # type: ignore[no-untyped-def]
         if outside:
             for j in range(n):
                 step[j] = min(max(q[j] + step[j], low[j]), high[j]) - q[j]
-        steps[b] = step * damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, 0.0)
+        steps[b] = step * damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, 0.0, margin)
     return steps
 
 
@@ -69,6 +82,7 @@ def bounded_newton_steps(
     step_size: float = 1.0,
     damping: DampingParams | None = None,
     threads: int = 2,
+    angle_error: float = 0.0,
 ) -> NDArray[np.float64]:
     """The bounded Newton step of every state of a batch (module docstring).
 
@@ -81,6 +95,7 @@ def bounded_newton_steps(
         step_size: Newton's :math:`\\alpha` > 0.
         damping: The Newton damping (``DampingParams()`` by default).
         threads: Threads to share the scenes among, >= 1.
+        angle_error: :math:`e \\ge 0` [rad], how far each angle of ``q`` may be from the arm's (:mod:`controllers.damper`).
 
     Returns:
         ``(B, n)`` joint steps [rad]; zero rows for states inside a forbidden zone.
@@ -98,6 +113,7 @@ def bounded_newton_steps(
     damper_fraction = check_in_range("damper_fraction", damper_fraction, 0.0, 1.0, low_open=True)
     step_size = check_positive("step_size", step_size)
     threads = check_positive_int("threads", threads)
+    angle_error = check_non_negative("angle_error", angle_error)
     damping = DampingParams() if damping is None else damping
     groups: dict[int, list[int]] = {}
     for index, field in enumerate(fields):
@@ -127,6 +143,7 @@ def bounded_newton_steps(
             field.params.obstacles.rho0,
             damper_fraction,
             field.chain.sweep_radii,
+            certify_margin(field.chain, angle_error),
         )
 
     # Work in chunks, so that one scene with many states also keeps every thread busy.

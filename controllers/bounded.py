@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from controllers._validation import check_in_range, check_positive
+from controllers._validation import check_in_range, check_non_negative, check_positive
 from controllers.controller import Controller, ControlStep
 from controllers.damper import compute_damper_scale
 from controllers.field import PotentialField
@@ -40,15 +40,19 @@ class BoundedController:
         max_joint_step: :math:`\\Delta q_{max}` > 0, the largest joint change per step [rad].
         damper_fraction: :math:`\\eta \\in (0, 1]`, the largest fraction of any
             link-obstacle gap one step may close (:mod:`controllers.damper`).
+        angle_error: :math:`e \\ge 0` [rad], how far each angle given to :meth:`compute_step` may be
+            from the arm's; the damper's certificate keeps the clearance that error can hide
+            (:func:`~controllers.damper.certify_margin`).
     """
 
-    def __init__(self, inner: Controller, max_joint_step: float, damper_fraction: float = 0.5) -> None:
+    def __init__(self, inner: Controller, max_joint_step: float, damper_fraction: float = 0.5, angle_error: float = 0.0) -> None:
         if not isinstance(inner, Controller):
             raise ValueError(f"inner must be a Controller (field, reset, compute_step), got {type(inner).__name__}")
         self.inner = inner
         self.field: PotentialField = inner.field
         self.max_joint_step = check_positive("max_joint_step", max_joint_step)
         self.damper_fraction = check_in_range("damper_fraction", damper_fraction, 0.0, 1.0, low_open=True)
+        self.angle_error = check_non_negative("angle_error", angle_error)
 
     def reset(self) -> None:
         """Reset the inner controller."""
@@ -65,9 +69,11 @@ class BoundedController:
         # the motion the arm will make.
         q = np.asarray(q, dtype=np.float64)
         step = self.field.chain.stop_at_limits(q, step)
-        step = step * compute_damper_scale(self.field, q, step, self.damper_fraction)
+        step = step * compute_damper_scale(self.field, q, step, self.damper_fraction, angle_error=self.angle_error)
         return ControlStep(step, update.diagnostics)
 
     def __repr__(self) -> str:
         bounds = f"max_joint_step={self.max_joint_step:g}, damper_fraction={self.damper_fraction:g}"
+        if self.angle_error:
+            bounds += f", angle_error={self.angle_error:g}"
         return f"BoundedController({self.inner!r}, {bounds})"

@@ -24,10 +24,27 @@ environment judges collisions with; a step it cannot certify is cut to half
 of the way to where it may enter, until it can. Above that gap nothing
 changes, so the damper's steps away from contact are what they always were.
 
+**Measured angles carry an error.** A controller that reads the arm's angles rounded
+(an encoder's resolution, a float32 observation) certifies a motion that starts a
+little away from the arm's. If every angle is within :math:`e` of the true one,
+every point of link :math:`i` is within :math:`\delta_i = e \sum_{j \le i} R_{ji}`
+of its true place (the sweep's bound :math:`R_{ji}`, :mod:`controllers.sweep`), and
+so is its clearance. So with ``angle_error`` :math:`e` the certificate widens every
+zone by :math:`\max_i \delta_i` (:func:`certify_margin`), and gives the true motion
+the guarantee it gives a motion from exact angles. Without it, the float32 angles of
+the environment's observation (up to :math:`1.2 \times 10^{-7}` rad off) hid an
+entry from the certificate: a pressed arm's gap halved to 7.7 nm, and the next step
+ended 4.0 nm inside the zone (the README's hard scene 2,000,659). An arm whose
+measured clearance is already within that margin (and
+:data:`~controllers.sweep.CONTACT_TOLERANCE`) has no motion that can be certified,
+so the damper holds it still (scale 0), and a policy that pressed it there has to
+wait out its episode: a timeout instead of a collision.
+
 **A security distance** :math:`d_s \ge 0` (Faverjon and Tournassoud's, 0 by
 default) puts the limit on the gap beyond it: :math:`\eta\,\max(c - d_s, 0)`.
 With :math:`d_s = 0` the gap of an arm that keeps pushing halves every tick and
-reaches contact (the environment's collision) in some 25 ticks; with
+reaches contact (the environment's collision) in some 25 ticks, or, with an
+angle error (above), the widened zone, where the damper then holds it; with
 :math:`d_s > 0` it tends to :math:`d_s` instead, and within :math:`d_s` no step
 may close any gap. The experts need none (their repulsion keeps them away);
 :class:`gym_newtonpf.safety_filter.SafetyFilter`, which must hold any policy off, uses one.
@@ -45,6 +62,7 @@ from scipy.optimize import nnls
 
 from controllers._jit import jit
 from controllers._validation import check_in_range, check_non_negative
+from controllers.chain import SerialChain
 from controllers.field import PotentialField, obstacle_query, pose_packed
 from controllers.kinematics import accumulate_point_jacobian
 from controllers.sweep import CONTACT_TOLERANCE, MAX_SAMPLES, sweep_entry_kernel
@@ -57,8 +75,11 @@ CERTIFY_CUTS = 60
 
 
 @jit
-def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, security):  # type: ignore[no-untyped-def]
-    """Largest scale in (0, 1] of ``step`` allowed by the damper (0 if a gap is already closed)."""
+def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, security, margin):  # type: ignore[no-untyped-def]
+    """Largest scale in (0, 1] of ``step`` allowed by the damper (0 if a gap is already closed).
+
+    ``margin`` [m]: how much wider than :math:`\\rho_0` the certificate takes every zone (:func:`certify_margin`).
+    """
     n = q.shape[0]
     origins, axes, segments, _, link_radii, parameters = pose_packed(q, model, kinds)
     jacobian = np.empty((3, n))
@@ -85,7 +106,7 @@ def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, security):
             if approach > allowed:
                 scale = min(scale, allowed / approach)
     if least_gap < CERTIFY_GAP:
-        return certified_scale(q, step, scale, radii, model, kinds, rho0)
+        return certified_scale(q, step, scale, radii, model, kinds, rho0 + margin)
     return scale
 
 
@@ -100,12 +121,32 @@ def certified_scale(q, step, scale, radii, model, kinds, rho0):  # type: ignore[
         entry = sweep_entry_kernel(q, scale * step, radii, model, kinds, rho0, CONTACT_TOLERANCE, MAX_SAMPLES)
         if entry < 0.0:
             return scale
+        if entry == 0.0:
+            return 0.0  # already touching the (widened) zone: no motion can be certified
         scale *= 0.5 * entry
     return 0.0
 
 
+def certify_margin(chain: SerialChain, angle_error: float = 0.0) -> float:
+    r"""How much [m] the damper's certificate widens every zone when each measured angle is within ``angle_error`` [rad].
+
+    :math:`e \max_i \sum_{j \le i} R_{ji}` (module docstring): 3.0 um for the paper's 15-link arm at
+    :data:`gym_newtonpf.expert.OBSERVED_ANGLE_ERROR`, the float32 observation's error; 0 for exact angles.
+
+    Raises:
+        ValueError: If ``angle_error`` is negative or not finite.
+    """
+    angle_error = check_non_negative("angle_error", angle_error)
+    return angle_error * float(chain.sweep_radii.sum(axis=0).max())
+
+
 def compute_damper_scale(
-    field: PotentialField, q: ArrayLike, step: ArrayLike, fraction: float = 0.5, security: float = 0.0
+    field: PotentialField,
+    q: ArrayLike,
+    step: ArrayLike,
+    fraction: float = 0.5,
+    security: float = 0.0,
+    angle_error: float = 0.0,
 ) -> float:
     """The factor in [0, 1] by which to shrink ``step`` at ``q`` so that it closes at most ``fraction`` of any gap.
 
@@ -115,10 +156,12 @@ def compute_damper_scale(
         step: ``(n,)`` proposed joint step [rad].
         fraction: :math:`\\eta \\in (0, 1]`.
         security: :math:`d_s \\ge 0` [m] (module docstring).
+        angle_error: :math:`e \\ge 0` [rad], how far each angle of ``q`` may be from the arm's (module docstring).
 
     Returns:
         1 when the step is slow enough already; 0 when ``q`` is inside a zone or touches one
-        (within :data:`~controllers.sweep.CONTACT_TOLERANCE`, where the environment counts a collision).
+        (within :data:`~controllers.sweep.CONTACT_TOLERANCE`, where the environment counts a collision,
+        of its zone widened by :func:`certify_margin`).
     """
     q = field.chain.check_configuration(q)
     step = field.chain.check_configuration(step, "step")
@@ -126,7 +169,8 @@ def compute_damper_scale(
     security = check_non_negative("security", security)
     model, kinds, _ = field.packed
     rho0 = field.params.obstacles.rho0
-    return float(damper_scale_kernel(q, step, model, kinds, rho0, fraction, field.chain.sweep_radii, security))
+    margin = certify_margin(field.chain, angle_error)
+    return float(damper_scale_kernel(q, step, model, kinds, rho0, fraction, field.chain.sweep_radii, security, margin))
 
 
 @jit

@@ -21,7 +21,9 @@ that no link closes more than half of its gap to any obstacle in one tick, and
 divided by ``max_joint_step``. The paper's planner avoids overshooting obstacles
 with an offline choice of :math:`\\alpha`; a per-tick controller needs an online
 rule, and the damper is the classical one. All three methods get the same
-treatment.
+treatment. The angles the policy reads are the observation's, rounded to float32,
+so the damper's certificate near contact allows for :data:`OBSERVED_ANGLE_ERROR`
+(:func:`controllers.damper.certify_margin`: it keeps some 3 um more clearance).
 
 **Lookahead.** With ``lookahead=K > 0`` (the default, 16) the policy first
 runs the bounded controller in its own model, from the episode's first
@@ -123,6 +125,12 @@ EXPERT_STEP_SIZES = {"newton": 1.0, "gradient": 1.0, "momentum": 0.1}
 METHODS = tuple(EXPERT_STEP_SIZES)
 #: The damper's eta: at most half of any gap closes in one tick.
 DAMPER_FRACTION = 0.5
+#: How far [rad] the angles the expert reads may be from the arm's, for its damper's certificate
+#: (:func:`controllers.damper.certify_tolerance`): the observation rounds each angle, within the joint limits
+#: :math:`\pm\pi`, to float32 (at most 1.19e-7 rad off), the action rounds the step it commands to float32 (at most
+#: 6e-8 of ``max_joint_step``, 1.2e-9 rad), and PyBullet tracks the target to some 5e-13 rad (measured over 20
+#: episodes). Without it the certificate, judged on the rounded angles, let a pressed arm into a zone (README).
+OBSERVED_ANGLE_ERROR = 1.25e-7
 #: Waypoints the lookahead may try per episode by default.
 DEFAULT_LOOKAHEAD = 16
 #: Horizon of the lookahead when the env has no registered ``max_episode_steps``.
@@ -212,7 +220,8 @@ class ControllerPolicy:
 
     def make_controller(self, field: PotentialField) -> BoundedController:
         """The controller as it acts on ``field``: the method, bounded to one tick and damped."""
-        return BoundedController(make_expert_controller(self.method, field, self.step_size), self.max_joint_step, DAMPER_FRACTION)
+        inner = make_expert_controller(self.method, field, self.step_size)
+        return BoundedController(inner, self.max_joint_step, DAMPER_FRACTION, OBSERVED_ANGLE_ERROR)
 
     def expert_field(self, field: PotentialField) -> PotentialField:
         """``field``'s scene with the expert's potential parameters (``field`` itself when they agree)."""
@@ -359,5 +368,6 @@ def reactive_labels(
         DAMPER_FRACTION,
         EXPERT_STEP_SIZES["newton"],
         threads=threads,
+        angle_error=OBSERVED_ANGLE_ERROR,
     )
     return (steps / max_joint_step).astype(np.float32)

@@ -60,7 +60,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
 
     ``Box(-1, 1, (n_links,), float32)``: the change of every joint's position target,
     in units of ``max_joint_step`` [rad]. The target is the measured angle plus
-    ``action * max_joint_step``; PyBullet's position control then tracks it over
+    ``action * max_joint_step``, each joint's stopped on its limit (:math:`\\pm\\pi`; PyBullet's
+    own limits lie beyond, never reached); PyBullet's position control then tracks it over
     ``substeps`` physics steps of ``timestep`` seconds (one control tick lasts
     ``dt = substeps * timestep``, 1/60 s by default). An action with the wrong shape,
     a NaN, or an entry outside [-1, 1] raises ``ValueError``.
@@ -358,7 +359,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
             raise RuntimeError("call reset() before step()")
         command = self.check_action(action)
         previous = self._q
-        self._sim.set_joint_targets(previous + command * self.max_joint_step)
+        # Each joint stops on its limit here, not on PyBullet's (gym_newtonpf.urdf.PYBULLET_LIMIT_MARGIN says why).
+        self._sim.set_joint_targets(previous + self.chain.stop_at_limits(previous, command * self.max_joint_step))
         self._sim.step(self.substeps)
         self._q = self._sim.get_joint_angles()
         self._last_step = self._q - previous

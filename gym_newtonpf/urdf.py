@@ -27,6 +27,12 @@ MIN_VISUAL_RADIUS = 0.008
 LINK_MASS = 0.1
 #: PyBullet cannot collide a capsule of radius 0; zero-radius links get this collision radius [m].
 MIN_COLLISION_RADIUS = 1e-4
+#: How far [rad] beyond the chain's limits the URDF puts PyBullet's joint limits. The env stops each joint at the
+#: chain's limit itself (:meth:`~controllers.chain.SerialChain.stop_at_limits`, as the controllers predict), so
+#: PyBullet's limit is a safety net that is never reached. On the limit itself PyBullet's joint-limit constraint
+#: kicked the rest of the arm: a joint arriving at pi moved the others by up to 0.02 rad more than commanded, and a
+#: link 66 mm from an obstacle ended the tick 2 mm inside its zone (medium scene 2,000,640, README).
+PYBULLET_LIMIT_MARGIN = 0.05
 
 ARM_COLOR = "0.15 0.35 0.75 1"
 EE_COLOR = "0.95 0.6 0.1 1"
@@ -74,6 +80,8 @@ def _capsule_link(name: str, start: NDArray[np.float64], end: NDArray[np.float64
 def chain_to_urdf(chain: SerialChain, name: str = "arm") -> str:
     """URDF text of ``chain``: a base link, one revolute joint and capsule link per chain joint, and an ``ee`` link.
 
+    Each revolute joint's limits are the chain's widened by :data:`PYBULLET_LIMIT_MARGIN`.
+
     Joints are named ``joint0 ... joint{n-1}`` and links take ``chain.link_names``;
     the end effector is a fixed child ``ee`` of the last link, at ``chain.ee_point``.
     The base pose (``chain.base_position``/``base_rotation``) is applied when loading.
@@ -93,6 +101,7 @@ def chain_to_urdf(chain: SerialChain, name: str = "arm") -> str:
         child = chain.link_names[j]
         low, high = chain.joint_limits[j]
         kind = "continuous" if not (np.isfinite(low) and np.isfinite(high)) else "revolute"
+        low, high = low - PYBULLET_LIMIT_MARGIN, high + PYBULLET_LIMIT_MARGIN
         limit = f'<limit lower="{low:.17g}" upper="{high:.17g}" effort="1000" velocity="100"/>' if kind == "revolute" else ""
         axis = chain.joint_axes[j]
         parts.append(

@@ -373,6 +373,27 @@ def test_starts_outside_the_joint_limits_and_goals_out_of_reach_are_refused() ->
     env.close()
 
 
+def test_a_joint_held_on_its_limit_leaves_the_rest_of_the_arm_moving_as_commanded() -> None:
+    # A policy that reads q in float32 (pi is 8.7e-8 rad off there) nudges a joint held on its limit past it every
+    # other tick. PyBullet's own joint-limit constraint, reached, then moved the other joints by up to 0.02 rad more
+    # than commanded (README, "More training scenes"); the env stops the joint on the chain's limit itself, short of
+    # PyBullet's (gym_newtonpf.urdf.PYBULLET_LIMIT_MARGIN).
+    env = ReachEnv(n_obstacles=0)
+    start = np.zeros(15)
+    start[11] = np.pi
+    env.reset(seed=0, options={"start": start})
+    rng = np.random.default_rng(0)
+    for tick in range(300):
+        command = rng.uniform(-1.0, 1.0, 15).astype(np.float32)
+        command[11] = (1.5e-7 if tick % 2 == 0 else -8.7e-8) / env.max_joint_step
+        previous = env.joint_angles
+        expected = env.chain.stop_at_limits(previous, command.astype(np.float64) * env.max_joint_step)
+        env.step(command)
+        np.testing.assert_allclose(env.last_joint_step, expected, rtol=0, atol=1e-9, err_msg=f"tick {tick}")
+        assert env.joint_angles[11] <= np.pi + 1e-9
+    env.close()
+
+
 def test_an_env_dropped_without_close_leaves_no_folder_and_no_warning() -> None:
     import gc
     import tempfile

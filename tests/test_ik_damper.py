@@ -9,6 +9,7 @@ from scipy.optimize import minimize
 from conftest import random_chain
 from controllers import DampingParams, NewtonController, PotentialField, forward_kinematics, planar_arm
 from controllers.damper import (
+    certify_margin,
     compute_damper_projection,
     compute_damper_rows,
     compute_damper_scale,
@@ -20,7 +21,7 @@ from controllers.kinematics import compute_ee_jacobian
 from controllers.paper import PAPER_SETUP, TEST2
 from controllers.potentials.params import PotentialParams
 from controllers.shapes import Sphere
-from controllers.sweep import compute_sweep_radii, find_sweep_entry
+from controllers.sweep import CONTACT_TOLERANCE, compute_sweep_radii, find_sweep_entry
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -116,6 +117,58 @@ def test_damper_stops_a_sideways_step_whose_curvature_would_cross_a_tiny_gap() -
     # Away from contact the certificate changes nothing: the same step with the sphere 1 cm off passes whole.
     far = PotentialField(chain, field.goal, (Sphere(np.array([0.0, 1.0 + rho0 + 0.01 + radius, 0.0]), radius),))
     assert compute_damper_scale(far, q, step, 0.5) == 1.0
+
+
+def sphere_beside_the_tip(chain, q: np.ndarray, clearance: float) -> PotentialField:
+    """A field whose one sphere sits beside the straight arm's last link (up +y; turning joints moves it towards -x),
+    ``clearance`` [m] outside its zone."""
+    radius = 0.05
+    probe = PotentialField(chain, np.array([0.5, 0.5, 0.0]), (Sphere(np.array([-1.0, 2.9, 0.0]), radius),))
+    nearer = -1.0 + (probe.evaluate(q).min_clearance - clearance)  # the clearance is linear in the sphere's x
+    return PotentialField(chain, probe.goal, (Sphere(np.array([nearer, 2.9, 0.0]), radius),))
+
+
+@pytest.mark.parametrize("gap", [4e-6, 5e-6])
+def test_a_certified_step_stays_clear_from_every_configuration_within_the_angle_error(gap: float) -> None:
+    # Rounded angles (float32) put the arm up to e = 1.25e-7 rad per joint from where the damper believes it is,
+    # which moves the tip of the straight 15-link arm by some 2.8 um. Turning every joint by +e moves it towards the
+    # sphere the most; from there the step the damper certified with angle_error e must stay clear, where the step
+    # it certifies without one enters the zone.
+    chain = planar_arm(15)
+    q = np.zeros(15)
+    field = sphere_beside_the_tip(chain, q, gap)
+    assert field.evaluate(q).min_clearance == pytest.approx(gap, abs=1e-12)
+    error = 1.25e-7
+    worst = q + error  # every joint turned towards the sphere
+    assert field.evaluate(worst).min_clearance > CONTACT_TOLERANCE  # the arm itself is clear there
+    step = np.zeros(15)
+    step[0] = 0.02  # swings the whole arm into the sphere
+    radii = compute_sweep_radii(chain)
+    blind = compute_damper_scale(field, q, step, 0.5)
+    assert blind > 0.0 and find_sweep_entry(field, q, blind * step, radii) is None
+    assert find_sweep_entry(field, worst, blind * step, radii) is not None  # without the angle error: enters
+    scale = compute_damper_scale(field, q, step, 0.5, angle_error=error)
+    assert 0.0 < scale < blind
+    assert find_sweep_entry(field, worst, scale * step, radii) is None
+    assert field.evaluate(q + scale * step).min_clearance > certify_margin(chain, error)
+
+
+def test_an_arm_within_the_certificates_margin_is_held_still() -> None:
+    chain = planar_arm(15)
+    q = np.zeros(15)
+    error = 1.25e-7
+    margin = certify_margin(chain, error)
+    # Computed a second way: e times the sweep's bounds of joint 0 to 14 on the last link, the largest column sum.
+    radii = compute_sweep_radii(chain)
+    assert margin == pytest.approx(error * radii[:, -1].sum(), rel=1e-12)
+    assert certify_margin(chain) == 0.0
+    field = sphere_beside_the_tip(chain, q, 0.5 * margin)
+    away = np.zeros(15)
+    away[0] = -0.02
+    assert compute_damper_scale(field, q, away, 0.5) == 1.0  # without the angle error the step away passes whole
+    assert compute_damper_scale(field, q, away, 0.5, angle_error=error) == 0.0  # no motion can be certified
+    with pytest.raises(ValueError, match="angle_error must be >= 0, got -1e-07"):
+        compute_damper_scale(field, q, away, 0.5, angle_error=-1e-7)
 
 
 def test_gap_rows_give_every_links_nearest_gap_and_its_first_order_closing(rng: np.random.Generator) -> None:

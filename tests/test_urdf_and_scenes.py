@@ -11,7 +11,7 @@ from conftest import random_rotation
 from controllers import planar_arm
 from controllers.paper import PAPER_SETUP
 from gym_newtonpf.scene_sampler import DIFFICULTIES, check_difficulty, sample_scene
-from gym_newtonpf.urdf import chain_to_urdf, rotation_to_rpy
+from gym_newtonpf.urdf import PYBULLET_LIMIT_MARGIN, chain_to_urdf, rotation_to_rpy
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -34,11 +34,14 @@ def test_rpy_round_trip(rng: np.random.Generator) -> None:
 def test_urdf_has_one_revolute_joint_and_capsule_per_link() -> None:
     chain = planar_arm(5, 0.2, 0.01)
     robot = ET.fromstring(chain_to_urdf(chain))
+    assert PYBULLET_LIMIT_MARGIN > 0
     joints = [j for j in robot.iter("joint") if j.get("type") == "revolute"]
     assert [j.get("name") for j in joints] == [f"joint{k}" for k in range(5)]
     for joint, (low, high) in zip(joints, chain.joint_limits, strict=True):
         limit = joint.find("limit")
-        assert float(limit.get("lower")) == low and float(limit.get("upper")) == high
+        # PyBullet's limits lie beyond the chain's, which the env enforces itself (PYBULLET_LIMIT_MARGIN).
+        assert float(limit.get("lower")) == low - PYBULLET_LIMIT_MARGIN
+        assert float(limit.get("upper")) == high + PYBULLET_LIMIT_MARGIN
         assert joint.find("axis").get("xyz") == "0 0 1"
     capsules = [c for c in robot.iter("collision")]
     assert len(capsules) == 5
