@@ -31,7 +31,10 @@ every point of link :math:`i` is within :math:`\delta_i = e \sum_{j \le i} R_{ji
 of its true place (the sweep's bound :math:`R_{ji}`, :mod:`controllers.sweep`), and
 so is its clearance. So with ``angle_error`` :math:`e` the certificate widens every
 zone by :math:`\max_i \delta_i` (:func:`certify_margin`), and gives the true motion
-the guarantee it gives a motion from exact angles. Without it, the float32 angles of
+the guarantee it gives a motion from exact angles, provided the motion the arm makes
+also ends within :math:`e` of the certified step's end (it starts within :math:`e`
+of it, and is as straight in joint space); the certificate then applies below
+:data:`CERTIFY_GAP` of the widened zones. Without it, the float32 angles of
 the environment's observation (up to :math:`1.2 \times 10^{-7}` rad off) hid an
 entry from the certificate: a pressed arm's gap halved to 7.7 nm, and the next step
 ended 4.0 nm inside the zone (the README's hard scene 2,000,659). An arm whose
@@ -105,7 +108,8 @@ def damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, security, 
             allowed = fraction * max(gap - security, 0.0)
             if approach > allowed:
                 scale = min(scale, allowed / approach)
-    if least_gap < CERTIFY_GAP:
+    # Below CERTIFY_GAP of the widened zone, so that a gap the angle error hides is still certified.
+    if least_gap < CERTIFY_GAP + margin:
         return certified_scale(q, step, scale, radii, model, kinds, rho0 + margin)
     return scale
 
@@ -159,9 +163,9 @@ def compute_damper_scale(
         angle_error: :math:`e \\ge 0` [rad], how far each angle of ``q`` may be from the arm's (module docstring).
 
     Returns:
-        1 when the step is slow enough already; 0 when ``q`` is inside a zone or touches one
-        (within :data:`~controllers.sweep.CONTACT_TOLERANCE`, where the environment counts a collision,
-        of its zone widened by :func:`certify_margin`).
+        1 when the step is slow enough already; 0 when ``q`` is inside a zone, or within
+        :data:`~controllers.sweep.CONTACT_TOLERANCE` (where the environment counts a collision) of
+        one widened by :func:`certify_margin`.
     """
     q = field.chain.check_configuration(q)
     step = field.chain.check_configuration(step, "step")

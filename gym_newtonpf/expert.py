@@ -126,7 +126,7 @@ METHODS = tuple(EXPERT_STEP_SIZES)
 #: The damper's eta: at most half of any gap closes in one tick.
 DAMPER_FRACTION = 0.5
 #: How far [rad] the angles the expert reads may be from the arm's, for its damper's certificate
-#: (:func:`controllers.damper.certify_tolerance`): the observation rounds each angle, within the joint limits
+#: (:func:`controllers.damper.certify_margin`): the observation rounds each angle, within the joint limits
 #: :math:`\pm\pi`, to float32 (at most 1.19e-7 rad off), the action rounds the step it commands to float32 (at most
 #: 6e-8 of ``max_joint_step``, 1.2e-9 rad), and PyBullet tracks the target to some 5e-13 rad (measured over 20
 #: episodes). Without it the certificate, judged on the rounded angles, let a pressed arm into a zone (README).

@@ -60,8 +60,8 @@ class ReachEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]], EzP
 
     ``Box(-1, 1, (n_links,), float32)``: the change of every joint's position target,
     in units of ``max_joint_step`` [rad]. The target is the measured angle plus
-    ``action * max_joint_step``, each joint's stopped on its limit (:math:`\\pm\\pi`; PyBullet's
-    own limits lie beyond, never reached); PyBullet's position control then tracks it over
+    ``action * max_joint_step``, each joint stopped at the chain's limit (:math:`\\pm\\pi`;
+    PyBullet's own limits lie beyond, never reached); PyBullet's position control then tracks it over
     ``substeps`` physics steps of ``timestep`` seconds (one control tick lasts
     ``dt = substeps * timestep``, 1/60 s by default). An action with the wrong shape,
     a NaN, or an entry outside [-1, 1] raises ``ValueError``.

@@ -54,7 +54,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from controllers._validation import check_in_range, check_non_negative
-from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, reactive_labels
+from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, OBSERVED_ANGLE_ERROR, reactive_labels
 from gym_newtonpf.reach_env import ReachEnv, unwrapped_reach_env
 from gym_newtonpf.safety_filter import SECURITY_DISTANCE, damper_scale
 
@@ -122,7 +122,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
         combined = np.clip(self._base + fraction * self.scale * correction, -1.0, 1.0)
         # The damper at the configuration the expert saw (the observation's), so that with r = 0 it finds the
         # expert's already damped action allowed; a cut by less than DAMPER_ROUNDING is rounding, not a cut.
-        scale = damper_scale(base, self._q, combined, DAMPER_FRACTION)
+        scale = damper_scale(base, self._q, combined, DAMPER_FRACTION, angle_error=OBSERVED_ANGLE_ERROR)
         scale = 1.0 if scale > 1.0 - DAMPER_ROUNDING else scale
         filtered = (combined * scale).astype(np.float32)
         spent = time.perf_counter() - start
@@ -144,7 +144,7 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
             return np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
 
         def secured(t: float) -> float:
-            return damper_scale(base, self._q, command(t), DAMPER_FRACTION, self.security_distance)
+            return damper_scale(base, self._q, command(t), DAMPER_FRACTION, self.security_distance, OBSERVED_ANGLE_ERROR)
 
         floor = secured(0.0) - DAMPER_ROUNDING  # the damper's scale is at most 1
         if floor <= 0.0:

@@ -85,17 +85,27 @@ def penalty_slack(params: RewardParams) -> float:
 
 
 def damper_scale(
-    base: ReachEnv, q: NDArray[np.float64], command: NDArray[np.float64], fraction: float, security: float = 0.0
+    base: ReachEnv,
+    q: NDArray[np.float64],
+    command: NDArray[np.float64],
+    fraction: float,
+    security: float = 0.0,
+    angle_error: float = 0.0,
 ) -> float:
     """The damper's scale :math:`s \\in [0, 1]` for the action ``command`` (in [-1, 1]) from ``q`` [rad] in ``base``.
 
     As the expert's :class:`~controllers.bounded.BoundedController` does, it judges the
     motion the arm will make: each joint that would pass its limit stopped there.
+    ``angle_error`` [rad] bounds how far ``q`` may be from the arm's angles
+    (:func:`controllers.damper.certify_margin`): the observation's float32 angles need
+    :data:`~gym_newtonpf.expert.OBSERVED_ANGLE_ERROR`; the env's own float64 angles, which the
+    filter reads, are off only by the action's float32 rounding (1.2e-9 rad), far inside its
+    security distance.
     """
     if base.field is None:
         raise RuntimeError("call reset() before step()")
     step = base.chain.stop_at_limits(q, command * base.max_joint_step)
-    return compute_damper_scale(base.field, q, step, fraction, security)
+    return compute_damper_scale(base.field, q, step, fraction, security, angle_error)
 
 
 class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32]]):

@@ -1,7 +1,8 @@
 """Generate the arm's URDF from its :class:`~controllers.chain.SerialChain`.
 
 The chain is the single source of truth for the geometry: every URDF joint takes
-its placement, axis and limits from it, and every link's collision capsule is
+its placement, axis and limits from it (the limits widened by
+:data:`PYBULLET_LIMIT_MARGIN`), and every link's collision capsule is
 the chain's link segment and radius, so PyBullet and :mod:`controllers` describe
 the same arm (the tests check that their link positions agree).
 
@@ -30,7 +31,7 @@ MIN_COLLISION_RADIUS = 1e-4
 #: How far [rad] beyond the chain's limits the URDF puts PyBullet's joint limits. The env stops each joint at the
 #: chain's limit itself (:meth:`~controllers.chain.SerialChain.stop_at_limits`, as the controllers predict), so
 #: PyBullet's limit is a safety net that is never reached. On the limit itself PyBullet's joint-limit constraint
-#: kicked the rest of the arm: a joint arriving at pi moved the others by up to 0.02 rad more than commanded, and a
+#: kicked the rest of the arm: a joint held on pi and nudged past it moved the others by up to 0.02 rad more than commanded, and a
 #: link 66 mm from an obstacle ended the tick 2 mm inside its zone (medium scene 2,000,640, README).
 PYBULLET_LIMIT_MARGIN = 0.05
 

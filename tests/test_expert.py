@@ -14,6 +14,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from agents.cli import main
 from agents.evaluation import evaluate, oscillation_index, parse_env_kwargs
+from gym_newtonpf import ReachEnv
 from gym_newtonpf.expert import OBSERVED_ANGLE_ERROR, ControllerPolicy
 from gym_newtonpf.recording import record_episode, write_video
 
@@ -104,26 +105,27 @@ def test_the_expert_in_a_gymnasium_vector_env_recognises_new_episodes() -> None:
 def test_the_angle_error_the_experts_damper_allows_for_bounds_what_they_read() -> None:
     # The expert certifies its step from the observation's float32 angles, and the env moves the arm from its own:
     # OBSERVED_ANGLE_ERROR must cover the rounding of an angle within the limits, of the action, and the tracking.
-    env = gym.make("NewtonPF/PlanarReach-v1")
-    base = env.unwrapped
-    assert np.all(np.abs(base.chain.joint_limits) <= np.pi)
-    rounding = float(np.spacing(np.float32(np.pi))) / 2 + float(np.spacing(np.float32(1.0))) / 2 * base.max_joint_step
+    env = ReachEnv(n_obstacles=0)
+    assert np.all(np.abs(env.chain.joint_limits) <= np.pi)
+    rounding = float(np.spacing(np.float32(np.pi))) / 2 + float(np.spacing(np.float32(1.0))) / 2 * env.max_joint_step
     assert rounding < OBSERVED_ANGLE_ERROR
+    # Four joints bent beyond 2 rad, where float32 rounds to 2.4e-7 rad and its error can exceed 1e-7.
+    start = np.zeros(15)
+    start[[2, 5, 8, 11]] = [2.6, -2.6, 2.6, -2.6]
+    observation, _ = env.reset(seed=0, options={"start": start})
     policy = ControllerPolicy(env, "newton", lookahead=0)
     worst = 0.0
-    for seed in (2_000_000, 2_000_001):
-        observation, _ = env.reset(seed=seed)
-        for _ in range(100):
-            q_read = observation["observation"][: base.chain.n_joints].astype(np.float64)
-            start = base.joint_angles
-            action, _ = policy.predict(observation)
-            observation, _, terminated, truncated, _ = env.step(action)
-            # The straight motion the damper certified, against the one the arm made, at both ends.
-            intended_end = q_read + base.chain.stop_at_limits(q_read, action.astype(np.float64) * base.max_joint_step)
-            worst = max(worst, np.abs(start - q_read).max(), np.abs(base.joint_angles - intended_end).max())
-            if terminated or truncated:
-                break
-    assert 0.0 < worst <= OBSERVED_ANGLE_ERROR
+    for _ in range(100):
+        q_read = observation["observation"][: env.chain.n_joints].astype(np.float64)
+        arm = env.joint_angles
+        action, _ = policy.predict(observation)
+        observation, _, terminated, truncated, _ = env.step(action)
+        # The straight motion the damper certified, against the one the arm made, at both ends.
+        intended_end = q_read + env.chain.stop_at_limits(q_read, action.astype(np.float64) * env.max_joint_step)
+        worst = max(worst, np.abs(arm - q_read).max(), np.abs(env.joint_angles - intended_end).max())
+        if terminated or truncated:
+            break
+    assert 1e-7 < worst <= OBSERVED_ANGLE_ERROR
     env.close()
 
 

@@ -8,6 +8,8 @@ from scipy.optimize import minimize
 
 from conftest import random_chain
 from controllers import DampingParams, NewtonController, PotentialField, forward_kinematics, planar_arm
+from controllers.batch import bounded_newton_steps
+from controllers.bounded import BoundedController
 from controllers.damper import (
     certify_margin,
     compute_damper_projection,
@@ -129,11 +131,11 @@ def sphere_beside_the_tip(chain, q: np.ndarray, clearance: float) -> PotentialFi
 
 
 @pytest.mark.parametrize("gap", [4e-6, 5e-6])
-def test_a_certified_step_stays_clear_from_every_configuration_within_the_angle_error(gap: float) -> None:
+def test_a_certified_step_stays_clear_from_the_worst_configuration_within_the_angle_error(gap: float) -> None:
     # Rounded angles (float32) put the arm up to e = 1.25e-7 rad per joint from where the damper believes it is,
-    # which moves the tip of the straight 15-link arm by some 2.8 um. Turning every joint by +e moves it towards the
-    # sphere the most; from there the step the damper certified with angle_error e must stay clear, where the step
-    # it certifies without one enters the zone.
+    # which moves the last link's point beside the sphere by some 2.8 um. Turning every joint by +e moves it towards
+    # the sphere the most (the worst corner of the box of errors); from there the step the damper certified with
+    # angle_error e must stay clear, where the step it certifies without one enters the zone.
     chain = planar_arm(15)
     q = np.zeros(15)
     field = sphere_beside_the_tip(chain, q, gap)
@@ -153,22 +155,57 @@ def test_a_certified_step_stays_clear_from_every_configuration_within_the_angle_
     assert field.evaluate(q + scale * step).min_clearance > certify_margin(chain, error)
 
 
+def test_the_certificates_margin_bounds_how_far_an_angle_error_moves_any_link() -> None:
+    # Checked by brute force on a general 3D chain: every corner of the box |dq_j| <= e moves no point of any link
+    # further than certify_margin (e times the largest sum over joints of the sweep's bounds).
+    rng = np.random.default_rng(3)
+    chain = random_chain(rng, 7)
+    error = 1e-3
+    margin = certify_margin(chain, error)
+    assert certify_margin(chain) == 0.0
+    along = np.linspace(0.0, 1.0, 5)[:, None]
+    for _ in range(3):
+        q = rng.uniform(-2.0, 2.0, 7)
+        segments = forward_kinematics(chain, q).link_segments
+        points = segments[:, :1] + along[None] * (segments[:, 1:] - segments[:, :1])
+        largest = 0.0
+        for corner in range(2**7):
+            signs = np.array([1.0 if corner >> j & 1 else -1.0 for j in range(7)])
+            moved = forward_kinematics(chain, q + error * signs).link_segments
+            moved_points = moved[:, :1] + along[None] * (moved[:, 1:] - moved[:, :1])
+            largest = max(largest, float(np.linalg.norm(moved_points - points, axis=-1).max()))
+        assert 0.0 < largest <= margin
+
+
 def test_an_arm_within_the_certificates_margin_is_held_still() -> None:
     chain = planar_arm(15)
     q = np.zeros(15)
     error = 1.25e-7
-    margin = certify_margin(chain, error)
-    # Computed a second way: e times the sweep's bounds of joint 0 to 14 on the last link, the largest column sum.
-    radii = compute_sweep_radii(chain)
-    assert margin == pytest.approx(error * radii[:, -1].sum(), rel=1e-12)
-    assert certify_margin(chain) == 0.0
-    field = sphere_beside_the_tip(chain, q, 0.5 * margin)
+    field = sphere_beside_the_tip(chain, q, 0.5 * certify_margin(chain, error))
     away = np.zeros(15)
     away[0] = -0.02
     assert compute_damper_scale(field, q, away, 0.5) == 1.0  # without the angle error the step away passes whole
     assert compute_damper_scale(field, q, away, 0.5, angle_error=error) == 0.0  # no motion can be certified
     with pytest.raises(ValueError, match="angle_error must be >= 0, got -1e-07"):
         compute_damper_scale(field, q, away, 0.5, angle_error=-1e-7)
+
+
+@pytest.mark.parametrize("gap", [1.5e-6, 4e-6, 2e-5, 5e-4])
+def test_the_batched_steps_allow_for_the_angle_error_as_the_bounded_controller_does(gap: float) -> None:
+    # Near contact, where the certificate acts: the batch (the experts' labels) and the controller agree bit for bit,
+    # and within the margin (1.5 um < 3.0 um) both hold the arm still where, without the error, it would move.
+    chain = planar_arm(15)
+    q = np.zeros(15)
+    field = sphere_beside_the_tip(chain, q, gap)
+    error = 1.25e-7
+    for angle_error in (0.0, error):
+        controller = BoundedController(NewtonController(field, 1.0), 0.02, 0.5, angle_error)
+        batch = bounded_newton_steps([field], q[None, :], 0.02, 0.5, 1.0, angle_error=angle_error)[0]
+        np.testing.assert_array_equal(batch, controller.compute_step(q).step)
+    held = bounded_newton_steps([field], q[None, :], 0.02, 0.5, 1.0, angle_error=error)[0]
+    free = bounded_newton_steps([field], q[None, :], 0.02, 0.5, 1.0)[0]
+    assert np.any(free != 0.0)
+    assert np.all(held == 0.0) == (gap < certify_margin(chain, error))
 
 
 def test_gap_rows_give_every_links_nearest_gap_and_its_first_order_closing(rng: np.random.Generator) -> None:
