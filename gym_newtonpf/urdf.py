@@ -31,8 +31,8 @@ MIN_COLLISION_RADIUS = 1e-4
 #: How far [rad] beyond the chain's limits the URDF puts PyBullet's joint limits. The env stops each joint at the
 #: chain's limit itself (:meth:`~controllers.chain.SerialChain.stop_at_limits`, as the controllers predict), so
 #: PyBullet's limit is a safety net that is never reached. On the limit itself PyBullet's joint-limit constraint
-#: kicked the rest of the arm: a joint held on pi and nudged past it moved the others by up to 0.02 rad more than commanded, and a
-#: link 66 mm from an obstacle ended the tick 2 mm inside its zone (medium scene 2,000,640, README).
+#: kicked the rest of the arm: a joint held on pi and nudged past it moved the others by up to 0.02 rad more than
+#: commanded, and a link 66 mm from an obstacle ended the tick 2 mm inside its zone (medium scene 2,000,640, README).
 PYBULLET_LIMIT_MARGIN = 0.05
 
 ARM_COLOR = "0.15 0.35 0.75 1"
