@@ -130,6 +130,14 @@ class SerialChain:
                 radii[j, i] = offsets[j + 1 : i + 1].sum() + extents[i]
         return freeze(radii)
 
+    @cached_property
+    def sweep_reach(self) -> float:
+        r"""The largest :math:`\sum_{j \le i} R_{ji}` over links :math:`i` [m per rad]: how far a point of the arm can
+        move at most when every joint turns by 1 rad (:attr:`sweep_radii`); computed once per chain, as the damper asks
+        for it at every step (:func:`controllers.damper.certify_margin`).
+        """
+        return float(self.sweep_radii.sum(axis=0).max())
+
     @property
     def link_lengths(self) -> NDArray[np.float64]:
         """``(n,)`` length of each link's capsule segment [m]."""

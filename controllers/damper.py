@@ -141,7 +141,7 @@ def certify_margin(chain: SerialChain, angle_error: float = 0.0) -> float:
         ValueError: If ``angle_error`` is negative or not finite.
     """
     angle_error = check_non_negative("angle_error", angle_error)
-    return angle_error * float(chain.sweep_radii.sum(axis=0).max())
+    return angle_error * chain.sweep_reach
 
 
 def compute_damper_scale(
