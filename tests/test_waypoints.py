@@ -8,6 +8,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import torch
 import yaml
 
 import gym_newtonpf  # noqa: F401  (registers the ids)
@@ -73,6 +74,13 @@ def test_smoke_waypoint_trains_loads_and_acts_through_the_evaluator(tmp_path: Pa
     again = train_waypoints("NewtonPF/PlanarReach-v1", 0, out, config, eval_episodes=2, progress=False)
     assert again["final"]["candidates"] == result["final"]["candidates"]
     assert json.loads((out / "metrics.json").read_text())[0]["success_rate"] == result["final"]["success_rate"]
+    # From scratch in another folder the same command gives the same weights, bit for bit: a model card's command
+    # retrains its shipped scorer exactly on the machine that trained it.
+    fresh = train_waypoints("NewtonPF/PlanarReach-v1", 0, tmp_path / "fresh", config, eval_episodes=2, progress=False)
+    first, _ = Scorer.load(out / "model.zip")
+    second, _ = Scorer.load(Path(fresh["model"]))
+    for (key, a), b in zip(first.net.state_dict().items(), second.net.state_dict().values(), strict=True):
+        assert torch.equal(a, b), key
     env.close()
 
 
