@@ -79,8 +79,10 @@ def test_smoke_waypoint_trains_loads_and_acts_through_the_evaluator(tmp_path: Pa
     fresh = train_waypoints("NewtonPF/PlanarReach-v1", 0, tmp_path / "fresh", config, eval_episodes=2, progress=False)
     first, _ = Scorer.load(out / "model.zip")
     second, _ = Scorer.load(Path(fresh["model"]))
-    for (key, a), b in zip(first.net.state_dict().items(), second.net.state_dict().values(), strict=True):
-        assert torch.equal(a, b), key
+    weights, again_weights = first.net.state_dict(), second.net.state_dict()
+    assert list(weights) == list(again_weights)
+    for key, value in weights.items():
+        assert torch.equal(value, again_weights[key]), key
     env.close()
 
 
