@@ -144,7 +144,9 @@ class ResidualAction(gym.Wrapper[dict[str, NDArray[np.float32]], NDArray[np.floa
             return np.clip(self._base + t * self.scale * correction, -1.0, 1.0)
 
         def secured(t: float) -> float:
-            return damper_scale(base, self._q, command(t), DAMPER_FRACTION, self.security_distance, OBSERVED_ANGLE_ERROR)
+            return damper_scale(
+                base, self._q, command(t), DAMPER_FRACTION, self.security_distance, angle_error=OBSERVED_ANGLE_ERROR
+            )
 
         floor = secured(0.0) - DAMPER_ROUNDING  # the damper's scale is at most 1
         if floor <= 0.0:

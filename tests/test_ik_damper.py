@@ -164,16 +164,19 @@ def test_the_certificates_margin_bounds_how_far_an_angle_error_moves_any_link() 
     margin = certify_margin(chain, error)
     assert certify_margin(chain) == 0.0
     along = np.linspace(0.0, 1.0, 5)[:, None]
+
+    def link_points(q: np.ndarray) -> np.ndarray:
+        segments = forward_kinematics(chain, q).link_segments
+        return segments[:, :1] + along[None] * (segments[:, 1:] - segments[:, :1])
+
     for _ in range(3):
         q = rng.uniform(-2.0, 2.0, 7)
-        segments = forward_kinematics(chain, q).link_segments
-        points = segments[:, :1] + along[None] * (segments[:, 1:] - segments[:, :1])
+        points = link_points(q)
         largest = 0.0
         for corner in range(2**7):
             signs = np.array([1.0 if corner >> j & 1 else -1.0 for j in range(7)])
-            moved = forward_kinematics(chain, q + error * signs).link_segments
-            moved_points = moved[:, :1] + along[None] * (moved[:, 1:] - moved[:, :1])
-            largest = max(largest, float(np.linalg.norm(moved_points - points, axis=-1).max()))
+            moved = link_points(q + error * signs)
+            largest = max(largest, float(np.linalg.norm(moved - points, axis=-1).max()))
         assert 0.0 < largest <= margin
 
 
