@@ -317,18 +317,20 @@ def _training_progress(folder: Path) -> tuple[int, int | None]:
     """Env steps (or scenes) a run in ``folder`` has checkpointed, and its budget (``None`` if unknown).
 
     The RL and imitation runs count env steps in ``checkpoint/state.json``; the learned waypoints count the
-    training scenes of their saved outcome chunks (:func:`agents.waypoints.train_waypoints`).
+    training scenes of their saved outcome chunks, an ensemble's members' included
+    (:func:`agents.waypoints.train_waypoints`).
     """
     try:
         config = json.loads((folder / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         config = {}
     if config.get("algo") == "waypoint":
-        from agents.waypoints import CHUNK_SCENES
+        from agents.waypoints import scenes_done
 
-        scenes = config.get("hyperparams", {}).get("n_scenes")
-        total = int(float(scenes)) if scenes is not None else None
-        done = CHUNK_SCENES * len(list((folder / "outcomes").glob("scenes_*[0-9].npz")))
+        hyper = config.get("hyperparams", {})
+        scenes = hyper.get("n_scenes")
+        total = int(float(scenes)) * int(hyper.get("ensemble", 1)) if scenes is not None else None
+        done = scenes_done(folder)
         return (done if total is None else min(done, total)), total
     try:
         state = json.loads((folder / "checkpoint" / "state.json").read_text())

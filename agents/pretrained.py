@@ -230,7 +230,14 @@ def _budget(config: dict[str, Any], run: Path) -> str:
         return f"{config['steps']:,} env steps"
     hyper = config.get("hyperparams", {})
     routes = f"the direct route and {hyper.get('n_candidates')} waypoints"
-    return f"{hyper.get('n_scenes', 0):,} training scenes, each with {routes} run in the model"
+    scenes = f"{hyper.get('n_scenes', 0):,} training scenes, each with {routes} run in the model"
+    members = int(hyper.get("ensemble", 1))
+    if members == 1:
+        return scenes
+    from agents.waypoints import member_seeds
+
+    seeds = ", ".join(str(seed) for seed in member_seeds(int(config["seed"]), members))
+    return f"an ensemble of {members} scorers (seeds {seeds}) trained side by side, each on its own {scenes}"
 
 
 def filter_flag(setting: bool | str) -> str:

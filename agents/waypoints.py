@@ -33,12 +33,21 @@ with :meth:`~gym_newtonpf.expert.ControllerPolicy.waypoint_rng`, so each scene
 gets its own, the same every time; ``act_candidates`` of them (64), more than
 the 16 of each training scene, since scoring one more costs almost nothing.
 The direct route is taken unless a waypoint scores higher.
+
+**An ensemble** (config key ``ensemble``, :class:`ScorerEnsemble`) trains
+several scorers, each on its own training scenes and with its own seed, in
+parallel processes, and scores a candidate by the mean of their logits. Two
+beat one by about 2 points of validation success on both random levels
+(README, "The hybrid: learned waypoints"), for a second forward pass at the
+first action.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from collections.abc import Sequence
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -184,14 +193,65 @@ class Scorer:
         partial.replace(path)
 
     @classmethod
+    def from_state(cls, document: dict[str, Any], state_dict: dict[str, Any]) -> Scorer:
+        """The scorer of the sizes in ``document`` (as :meth:`save` writes them) with the weights ``state_dict``."""
+        scorer = cls(int(document["scene_dim"]), int(document["candidate_dim"]), document["hidden"])
+        scorer.net.load_state_dict(state_dict)
+        scorer.net.eval()
+        return scorer
+
+    @classmethod
     def load(cls, path: Path) -> tuple[Scorer, dict[str, Any]]:
+        """The scorer :meth:`save` wrote at ``path`` and the whole saved document."""
         import torch
 
         document = torch.load(path, weights_only=True)
-        scorer = cls(int(document["scene_dim"]), int(document["candidate_dim"]), document["hidden"])
-        scorer.net.load_state_dict(document["state_dict"])
-        scorer.net.eval()
-        return scorer, document
+        return cls.from_state(document, document["state_dict"]), document
+
+
+class ScorerEnsemble:
+    """Several :class:`Scorer` of the same sizes; a candidate's score is the mean of their logits.
+
+    Args:
+        members: The scorers, at least one.
+        seeds: The training seed of each (recorded in the saved file).
+
+    Raises:
+        ValueError: For no members, members of different sizes, or a seed count that differs.
+    """
+
+    def __init__(self, members: Sequence[Scorer], seeds: Sequence[int]) -> None:
+        if not members or len(seeds) != len(members):
+            raise ValueError(f"an ensemble needs at least one scorer and a seed for each, got {len(members)} and {len(seeds)}")
+        sizes = {(m.scene_dim, m.candidate_dim, m.hidden) for m in members}
+        if len(sizes) != 1:
+            raise ValueError(f"the ensemble's scorers differ in their sizes (scene, candidate, hidden): {sorted(sizes)}")
+        self.members, self.seeds = list(members), [int(seed) for seed in seeds]
+
+    def score(self, scene: NDArray[np.float32], candidates: NDArray[np.float32]) -> NDArray[np.float32]:
+        """``(k,)``: the members' mean logit of each candidate (:meth:`Scorer.score`), one pass per member."""
+        return np.mean([member.score(scene, candidates) for member in self.members], axis=0).astype(np.float32)
+
+    def save(self, path: Path, extra: dict[str, Any]) -> None:
+        import torch
+
+        first = self.members[0]
+        partial = path.with_name(path.name + ".partial")
+        sizes = {"scene_dim": first.scene_dim, "candidate_dim": first.candidate_dim, "hidden": first.hidden}
+        members = [member.net.state_dict() for member in self.members]
+        torch.save({"members": members, "member_seeds": self.seeds, **sizes, **extra}, partial)
+        partial.replace(path)
+
+
+def load_scorer(path: Path) -> tuple[Scorer | ScorerEnsemble, dict[str, Any]]:
+    """The scorer or ensemble saved at ``path`` (by :meth:`Scorer.save` or :meth:`ScorerEnsemble.save`), and its document."""
+    import torch
+
+    document = torch.load(path, weights_only=True)
+    if "members" in document:
+        members = [Scorer.from_state(document, state) for state in document["members"]]
+        return ScorerEnsemble(members, document["member_seeds"]), document
+    return Scorer.from_state(document, document["state_dict"]), document
 
 
 class LearnedWaypointPolicy(ControllerPolicy):
@@ -199,7 +259,7 @@ class LearnedWaypointPolicy(ControllerPolicy):
 
     Args:
         env: The env it acts in (single or vectorised), as for :class:`ControllerPolicy`.
-        scorer: The trained :class:`Scorer`.
+        scorer: The trained :class:`Scorer` or :class:`ScorerEnsemble`.
         n_candidates: Waypoints drawn per scene.
         obstacle_slots: The padded set's size the scorer was trained with.
         gains: The Newton controller's gains.
@@ -207,7 +267,13 @@ class LearnedWaypointPolicy(ControllerPolicy):
     """
 
     def __init__(
-        self, env: Any, scorer: Scorer, n_candidates: int, obstacle_slots: int, gains: str = DEFAULT_GAINS, seed: int = 0
+        self,
+        env: Any,
+        scorer: Scorer | ScorerEnsemble,
+        n_candidates: int,
+        obstacle_slots: int,
+        gains: str = DEFAULT_GAINS,
+        seed: int = 0,
     ) -> None:
         super().__init__(env, "newton", lookahead=check_positive_int("n_candidates", n_candidates), seed=seed, gains=gains)
         self.scorer = scorer
@@ -230,7 +296,7 @@ class LearnedWaypointPolicy(ControllerPolicy):
 
 def load_waypoint_policy(path: Path, env: Any) -> LearnedWaypointPolicy:
     """The policy saved at ``path`` by :func:`train_waypoints`, acting in ``env``."""
-    scorer, document = Scorer.load(path)
+    scorer, document = load_scorer(path)
     return LearnedWaypointPolicy(env, scorer, int(document["n_candidates"]), int(document["obstacle_slots"]), document["gains"])
 
 
@@ -251,6 +317,10 @@ class WaypointConfig:
         learning_rate: Adam's step size.
         hidden: The MLP's hidden widths.
         gains: The Newton controller's gains.
+        ensemble: Scorers to train and average (:class:`ScorerEnsemble`), member ``i`` of
+            ``newtonpf train --seed S`` with seed ``ensemble * S + i``, so that the members
+            of two seeds never share one, each on its own ``n_scenes`` training scenes and in
+            its own process, side by side. 1: a single scorer.
     """
 
     n_scenes: int
@@ -262,6 +332,7 @@ class WaypointConfig:
     learning_rate: float = 1e-3
     hidden: tuple[int, ...] = (256, 256)
     gains: str = DEFAULT_GAINS
+    ensemble: int = 1
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any]) -> WaypointConfig:
@@ -274,7 +345,7 @@ class WaypointConfig:
         if "hidden" in entry:
             entry["hidden"] = tuple(int(h) for h in entry["hidden"])
         config = cls(**entry)
-        for name in ("n_scenes", "n_candidates", "act_candidates", "obstacle_slots", "epochs", "batch_size"):
+        for name in ("n_scenes", "n_candidates", "act_candidates", "obstacle_slots", "epochs", "batch_size", "ensemble"):
             check_positive_int(name, getattr(config, name))
         return config
 
@@ -307,7 +378,7 @@ HELDOUT_SHARE = 0.1
 
 
 def pick_quality(
-    scorer: Scorer,
+    scorer: Scorer | ScorerEnsemble,
     scenes: NDArray[np.float32],
     candidates: NDArray[np.float32],
     labels: NDArray[np.float32],
@@ -334,6 +405,24 @@ def pick_quality(
 
 #: Scenes per saved chunk of outcomes: an interruption loses at most this many.
 CHUNK_SCENES = 50
+#: Where an ensemble's run keeps its members' runs, one folder each (``seed_M``).
+MEMBERS_DIR = "members"
+
+
+def scenes_done(folder: Path) -> int:
+    """Training scenes whose outcomes a waypoint run in ``folder`` has saved, its ensemble's members included."""
+    chunks = [*folder.glob("outcomes/scenes_*[0-9].npz"), *folder.glob(f"{MEMBERS_DIR}/*/outcomes/scenes_*[0-9].npz")]
+    return CHUNK_SCENES * len(chunks)
+
+
+def member_seeds(seed: int, ensemble: int) -> list[int]:
+    """The training seeds of the ensemble of ``newtonpf train --seed seed``: :class:`WaypointConfig`'s rule."""
+    return [ensemble * seed + i for i in range(ensemble)]
+
+
+def _scene_seeds(seed: int, n_scenes: int) -> NDArray[np.int64]:
+    """The training scenes of a scorer of seed ``seed``, in the order their outcomes are saved."""
+    return np.random.default_rng([seed, 9]).integers(*TRAINING_SEEDS, size=n_scenes)
 
 
 def train_waypoints(
@@ -342,27 +431,36 @@ def train_waypoints(
     """Run every candidate of ``n_scenes`` training scenes in the model, fit the scorer, validate; resumable.
 
     The outcomes are saved in chunks of :data:`CHUNK_SCENES` scenes under
-    ``out/outcomes``; a rerun keeps every finished chunk.
+    ``out/outcomes``; a rerun keeps every finished chunk. With ``ensemble`` > 1 in the
+    config, each member is such a run, in ``out/members/seed_M`` (:func:`train_ensemble`).
 
     Raises:
         ValueError: For a ``seed`` that is not an integer >= 0, an ``eval_episodes`` outside 1 to the number
             of validation seeds, or a bad config.
     """
-    import torch
-
     check_positive_int("seed", seed, minimum=0)
     check_validation_episodes(eval_episodes)
-
-    torch.set_num_threads(1)  # agents.training's module docstring says why
     path = config_file if config_file is not None else config_path("waypoint")
     entry = read_entry(path, env_id)
+    config = WaypointConfig.from_entry(entry)
+    if config.ensemble > 1:
+        return train_ensemble(env_id, seed, out, path, entry, eval_episodes, progress)
+    return _train_scorer(env_id, seed, out, path, entry, eval_episodes, progress)
+
+
+def _train_scorer(
+    env_id: str, seed: int, out: Path, path: Path, entry: dict[str, Any], eval_episodes: int, progress: bool
+) -> dict[str, Any]:
+    """:func:`train_waypoints` of one scorer, with the config entry ``entry`` read from ``path``."""
+    import torch
+
+    torch.set_num_threads(1)  # agents.training's module docstring says why
     config = WaypointConfig.from_entry(entry)
     document = {"algo": "waypoint", "env_id": env_id, "seed": seed, "eval_episodes": eval_episodes, "hyperparams": entry}
     open_run_folder(out, {**document, "config_file": str(path)}, tuple(document))
     env = make_training_env(env_id, {}, None, False)
     policy = ControllerPolicy(env, "newton", lookahead=config.n_candidates, gains=config.gains, seed=seed)
-    scene_rng = np.random.default_rng([seed, 9])
-    scene_seeds = scene_rng.integers(*TRAINING_SEEDS, size=config.n_scenes)
+    scene_seeds = _scene_seeds(seed, config.n_scenes)
     outcomes = out / "outcomes"
     outcomes.mkdir(exist_ok=True)
     bar = tqdm(total=config.n_scenes, desc=f"waypoint outcomes on {env_id}", unit="scene", disable=not progress)
@@ -396,22 +494,13 @@ def train_waypoints(
             partial.replace(chunk)
     finally:
         bar.close()
-    saved = [np.load(p) for p in sorted(outcomes.glob("scenes_*.npz"))]
-    outcomes_s = sum(float(a["seconds"]) for a in saved if "seconds" in a.files)
     fit_start = time.perf_counter()
-    scenes_all = np.concatenate([a["scenes"] for a in saved])
-    candidates_all = np.concatenate([a["candidates"] for a in saved])
-    labels = np.concatenate([a["reached"] for a in saved]).astype(np.float32)
-    # Scenes start at their direct-route row; the last tenth of them is held out to measure the scorer's picks.
-    scene_ids = np.cumsum(candidates_all[:, 3] == 1.0) - 1
-    n_held = max(1, int(HELDOUT_SHARE * (scene_ids[-1] + 1)))
-    held = scene_ids > scene_ids[-1] - n_held
-    candidates_all = scorer_candidates(scenes_all, candidates_all, _start_positions(env, scenes_all), config.obstacle_slots)
-    scorer = Scorer(scenes_all.shape[1], candidates_all.shape[1], config.hidden, seed)
-    loss = _fit(scorer, scenes_all[~held], candidates_all[~held], labels[~held], config, seed)
-    picks = pick_quality(scorer, scenes_all[held], candidates_all[held], labels[held], scene_ids[held])
-    extra = {"n_candidates": config.act_candidates, "obstacle_slots": config.obstacle_slots, "gains": config.gains}
-    scorer.save(out / "model.zip", extra)
+    data = _saved_outcomes(out, env, config.obstacle_slots)
+    held = data["held"]
+    scorer = Scorer(data["scenes"].shape[1], data["candidates"].shape[1], config.hidden, seed)
+    loss = _fit(scorer, data["scenes"][~held], data["candidates"][~held], data["labels"][~held], config, seed)
+    picks = pick_quality(scorer, data["scenes"][held], data["candidates"][held], data["labels"][held], data["ids"][held])
+    scorer.save(out / "model.zip", _policy_settings(config))
     from agents.loading import write_agent_card
 
     write_agent_card(out, "waypoint", env_id, None)
@@ -419,20 +508,127 @@ def train_waypoints(
     learned = LearnedWaypointPolicy(eval_env, scorer, config.act_candidates, config.obstacle_slots, config.gains, seed)
     record = {
         "scenes": int(config.n_scenes),
-        "candidates": len(labels),
-        "reachable_share": float(labels.mean()),
+        "candidates": len(data["labels"]),
+        "reachable_share": float(data["labels"].mean()),
         "train_loss": loss,
-        "heldout_scenes": n_held,
+        "heldout_scenes": int(data["n_held"]),
         **picks,
         # The model runs of every chunk, whichever run made it, plus this run's fit and validation.
-        "wall_s": round(outcomes_s + time.perf_counter() - fit_start, 1),
-        "outcomes_s": round(outcomes_s, 1),
+        "wall_s": round(data["outcomes_s"] + time.perf_counter() - fit_start, 1),
+        "outcomes_s": round(data["outcomes_s"], 1),
         **validation_record(eval_env, learned, eval_episodes),
     }
     eval_env.close()
     env.close()
     _write_json(out / "metrics.json", [record])
     return {"out": str(out), "model": str(out / "model.zip"), "final": record, "best": record, "validation_seed": VALIDATION_SEED}
+
+
+def _policy_settings(config: WaypointConfig) -> dict[str, Any]:
+    """What a saved scorer's file holds besides its weights: how the policy draws and executes candidates."""
+    return {"n_candidates": config.act_candidates, "obstacle_slots": config.obstacle_slots, "gains": config.gains}
+
+
+def _saved_outcomes(out: Path, env: Any, slots: int) -> dict[str, Any]:
+    """The outcomes of a run's chunks as the scorer fits them, with the held-out mask and the model runs' seconds.
+
+    Scenes start at their direct-route row; the last :data:`HELDOUT_SHARE` of them is held out of the fit to
+    measure the scorer's picks.
+    """
+    saved = [np.load(p) for p in sorted((out / "outcomes").glob("scenes_*.npz"))]
+    scenes = np.concatenate([a["scenes"] for a in saved])
+    raw = np.concatenate([a["candidates"] for a in saved])
+    ids = np.cumsum(raw[:, 3] == 1.0) - 1
+    n_held = max(1, int(HELDOUT_SHARE * (ids[-1] + 1)))
+    return {
+        "scenes": scenes,
+        "candidates": scorer_candidates(scenes, raw, _start_positions(env, scenes), slots),
+        "labels": np.concatenate([a["reached"] for a in saved]).astype(np.float32),
+        "ids": ids,
+        "held": ids > ids[-1] - n_held,
+        "n_held": n_held,
+        "outcomes_s": sum(float(a["seconds"]) for a in saved if "seconds" in a.files),
+    }
+
+
+def train_ensemble(
+    env_id: str, seed: int, out: Path, path: Path, entry: dict[str, Any], eval_episodes: int, progress: bool
+) -> dict[str, Any]:
+    """:func:`train_waypoints` of an ensemble: its members side by side, one process each, then their ensemble.
+
+    Each member is the run of one scorer that ``train_waypoints`` would make with the member's seed
+    (:func:`member_seeds`) and the config without ``ensemble``, in ``out/members/seed_M``, so a rerun
+    resumes each from its chunks. The ensemble's held-out picks are measured on the members' held-out scenes
+    that no member fitted on (each draws its scenes independently, with replacement).
+    The run's ``wall_s`` is its slowest member's plus its own step: the members run at once.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    config = WaypointConfig.from_entry(entry)
+    document = {"algo": "waypoint", "env_id": env_id, "seed": seed, "eval_episodes": eval_episodes, "hyperparams": entry}
+    open_run_folder(out, {**document, "config_file": str(path)}, tuple(document))
+    seeds = member_seeds(seed, config.ensemble)
+    member_entry = {key: value for key, value in entry.items() if key != "ensemble"}
+    folders = [out / MEMBERS_DIR / f"seed_{member}" for member in seeds]
+    total = config.ensemble * config.n_scenes
+    bar = tqdm(total=total, desc=f"waypoint outcomes of {len(seeds)} scorers on {env_id}", unit="scene", disable=not progress)
+    # spawn, not fork: a forked child would inherit this process's torch and PyBullet state.
+    with ProcessPoolExecutor(len(seeds), mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [
+            pool.submit(_train_scorer, env_id, member, folder, path, member_entry, eval_episodes, False)
+            for member, folder in zip(seeds, folders, strict=True)
+        ]
+        try:
+            while wait(futures, timeout=2.0, return_when=FIRST_EXCEPTION).not_done:
+                bar.update(min(scenes_done(out), total) - bar.n)
+        finally:
+            bar.update(min(scenes_done(out), total) - bar.n)
+            bar.close()
+        members = [future.result() for future in futures]
+    start = time.perf_counter()
+    ensemble = ScorerEnsemble([Scorer.load(folder / "model.zip")[0] for folder in folders], seeds)
+    ensemble.save(out / "model.zip", _policy_settings(config))
+    from agents.loading import write_agent_card
+
+    write_agent_card(out, "waypoint", env_id, None)
+    env = make_training_env(env_id, {}, None, False)
+    picks = _ensemble_picks(ensemble, folders, env, config)
+    learned = LearnedWaypointPolicy(env, ensemble, config.act_candidates, config.obstacle_slots, config.gains, seed)
+    validation = validation_record(env, learned, eval_episodes)
+    env.close()
+    record = {
+        "scenes": total,
+        "member_seeds": seeds,
+        **picks,
+        "wall_s": round(max(m["final"]["wall_s"] for m in members) + time.perf_counter() - start, 1),
+        **validation,
+        "members": [m["final"] for m in members],
+    }
+    _write_json(out / "metrics.json", [record])
+    return {"out": str(out), "model": str(out / "model.zip"), "final": record, "best": record, "validation_seed": VALIDATION_SEED}
+
+
+def _ensemble_picks(ensemble: ScorerEnsemble, folders: Sequence[Path], env: Any, config: WaypointConfig) -> dict[str, Any]:
+    """:func:`pick_quality` of the ensemble on its members' held-out scenes that no member trained on."""
+    data = [_saved_outcomes(folder, env, config.obstacle_slots) for folder in folders]
+    drawn = [_scene_seeds(member, config.n_scenes) for member in ensemble.seeds]
+    # A member's scenes are drawn with replacement, so even its own fit may hold one of its held-out scenes.
+    fitted = set().union(*(set(seeds[: len(seeds) - part["n_held"]].tolist()) for seeds, part in zip(drawn, data, strict=True)))
+    totals: dict[str, float] = {}
+    count = 0
+    for seeds, part in zip(drawn, data, strict=True):
+        # Scene i of a run is its i-th seed drawn; keep the held-out rows whose scene no member fitted on.
+        unseen = np.array([int(seed) not in fitted for seed in seeds])
+        rows = part["held"] & unseen[part["ids"]]
+        n = len(np.unique(part["ids"][rows]))
+        if n == 0:
+            continue
+        picks = pick_quality(ensemble, part["scenes"][rows], part["candidates"][rows], part["labels"][rows], part["ids"][rows])
+        for key, value in picks.items():
+            totals[key] = totals.get(key, 0.0) + n * value
+        count += n
+    return {"heldout_scenes": count, **{key: value / count for key, value in totals.items()}}
 
 
 def _start_positions(env: Any, scenes: NDArray[np.float32]) -> NDArray[np.float64]:

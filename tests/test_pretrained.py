@@ -15,6 +15,7 @@ from agents.pretrained import (
     CHECK_EPISODES,
     CHECK_TOLERANCE,
     MAX_MODEL_BYTES,
+    _budget,
     _chosen_at,
     _portable_command,
     episode_outcomes,
@@ -57,6 +58,14 @@ def test_a_packaged_agent_loads_as_pretrained_and_its_card_holds_the_run(tmp_pat
     (tmp_path / "other.json").write_text(json.dumps({**summary, "env_id": "NewtonPF/PlanarReach-v1"}))
     with pytest.raises(ValueError, match="is not an evaluation of an agent on NewtonPF/PlanarReachEasy-v1"):
         package_agent(run, "tiny", tmp_path / "other.json", destination=tmp_path / "pretrained")
+
+
+def test_a_waypoint_cards_budget_names_its_scenes_and_an_ensembles_members(tmp_path: Path) -> None:
+    hyper = {"n_scenes": 8000, "n_candidates": 16}
+    single = _budget({"seed": 0, "hyperparams": hyper}, tmp_path)
+    assert single == "8,000 training scenes, each with the direct route and 16 waypoints run in the model"
+    ensemble = _budget({"seed": 1, "hyperparams": {**hyper, "ensemble": 2}}, tmp_path)
+    assert ensemble == f"an ensemble of 2 scorers (seeds 2, 3) trained side by side, each on its own {single}"
 
 
 def test_outcomes_are_one_letter_per_episode() -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 import yaml
 
@@ -18,8 +19,10 @@ from agents.seeds import TEST_SEED
 from agents.waypoints import (
     LearnedWaypointPolicy,
     Scorer,
+    ScorerEnsemble,
     WaypointConfig,
     candidate_dim,
+    load_scorer,
     route_geometry,
     route_outcomes,
     scene_features,
@@ -116,3 +119,63 @@ def test_route_geometry_measures_clearance_along_the_straight_lines() -> None:
     np.testing.assert_allclose(geometry[4], -0.1, atol=1e-6)  # start-goal runs through the obstacle's centre
     np.testing.assert_allclose(geometry[5:8], (0.0, -1.0, 0.0), atol=1e-6)  # the obstacle relative to the waypoint
     np.testing.assert_array_equal(geometry[8:], 0.0)  # padding
+
+
+def test_an_ensemble_scores_by_its_members_mean_logit_and_saves_them_all(tmp_path: Path) -> None:
+    members = [Scorer(6, 5, (8,), seed=seed) for seed in (3, 4)]
+    ensemble = ScorerEnsemble(members, [3, 4])
+    rng = np.random.default_rng(0)
+    scene, candidates = rng.normal(size=6).astype(np.float32), rng.normal(size=(7, 5)).astype(np.float32)
+    scores = ensemble.score(scene, candidates)
+    assert scores.shape == (7,) and scores.dtype == np.float32
+    np.testing.assert_allclose(scores, (members[0].score(scene, candidates) + members[1].score(scene, candidates)) / 2, rtol=1e-6)
+    assert not np.allclose(scores, members[0].score(scene, candidates))  # both count
+    ensemble.save(tmp_path / "model.zip", {"n_candidates": 5})
+    loaded, document = load_scorer(tmp_path / "model.zip")
+    assert isinstance(loaded, ScorerEnsemble) and loaded.seeds == [3, 4] and document["n_candidates"] == 5
+    np.testing.assert_array_equal(loaded.score(scene, candidates), scores)
+    members[0].save(tmp_path / "single.zip", {})
+    single, _ = load_scorer(tmp_path / "single.zip")
+    assert isinstance(single, Scorer)
+    np.testing.assert_array_equal(single.score(scene, candidates), members[0].score(scene, candidates))
+    with pytest.raises(ValueError, match=r"differ in their sizes"):
+        ScorerEnsemble([members[0], Scorer(6, 5, (4,))], [0, 1])
+    with pytest.raises(ValueError, match=r"at least one scorer and a seed for each, got 2 and 1"):
+        ScorerEnsemble(members, [3])
+    with pytest.raises(ValueError, match=r"ensemble must be"):
+        WaypointConfig.from_entry({"n_scenes": 3, "ensemble": 0})
+
+
+def test_smoke_waypoint_ensemble_trains_each_member_as_its_own_run_and_acts(tmp_path: Path) -> None:
+    from agents.comparison import _training_progress
+
+    entry = {"n_scenes": 4, "n_candidates": 3, "epochs": 2, "hidden": [16]}
+    config = tmp_path / "waypoint.yml"
+    config.write_text(yaml.safe_dump({"NewtonPF/PlanarReach-v1": {**entry, "ensemble": 2}}))
+    out = tmp_path / "run"
+    # Seed 1 of a 2-scorer ensemble: members 2 and 3, so that seed 0's (0 and 1) are not among them.
+    result = train_waypoints("NewtonPF/PlanarReach-v1", 1, out, config, eval_episodes=2, progress=False)
+    final = result["final"]
+    assert final["member_seeds"] == [2, 3] and final["scenes"] == 8 and len(final["members"]) == 2
+    assert 1 <= final["heldout_scenes"] <= 2 and 0.0 <= final["heldout_pick_reaches"] <= final["heldout_any_reaches"] <= 1.0
+    assert final["wall_s"] >= max(m["wall_s"] for m in final["members"])
+    assert _training_progress(out) == (8, 8)
+    ensemble, _ = load_scorer(out / "model.zip")
+    assert isinstance(ensemble, ScorerEnsemble) and ensemble.seeds == [2, 3]
+    # Member 3 is the single scorer that seed 3 trains without the ensemble key, bit for bit.
+    single = tmp_path / "single.yml"
+    single.write_text(yaml.safe_dump({"NewtonPF/PlanarReach-v1": entry}))
+    alone = train_waypoints("NewtonPF/PlanarReach-v1", 3, tmp_path / "alone", single, eval_episodes=2, progress=False)
+    alone_weights = Scorer.load(Path(alone["model"]))[0].net.state_dict()
+    member_weights = ensemble.members[1].net.state_dict()
+    assert list(alone_weights) == list(member_weights)
+    for key, value in alone_weights.items():
+        assert torch.equal(value, member_weights[key]), key
+    summary = evaluate("NewtonPF/PlanarReach-v1", "agent", 2, TEST_SEED, agent=str(out / "model.zip"), progress=False)
+    assert summary["algorithm"] == "waypoint" and summary["episodes"] == 2
+    # A rerun finds every member's outcomes and gives the same ensemble.
+    chunks = sorted(p.stat().st_mtime_ns for p in (out / "members").glob("*/outcomes/*.npz"))
+    again = train_waypoints("NewtonPF/PlanarReach-v1", 1, out, config, eval_episodes=2, progress=False)
+    assert sorted(p.stat().st_mtime_ns for p in (out / "members").glob("*/outcomes/*.npz")) == chunks
+    assert again["final"]["success_rate"] == final["success_rate"]
+    assert again["final"]["heldout_pick_reaches"] == final["heldout_pick_reaches"]
