@@ -328,10 +328,10 @@ def _training_progress(folder: Path) -> tuple[int, int | None]:
         from agents.waypoints import scenes_done
 
         hyper = config.get("hyperparams", {})
-        scenes = hyper.get("n_scenes")
-        total = int(float(scenes)) * int(hyper.get("ensemble", 1)) if scenes is not None else None
-        done = scenes_done(folder)
-        return (done if total is None else min(done, total)), total
+        if hyper.get("n_scenes") is None:
+            return scenes_done(folder), None
+        scenes = int(float(hyper["n_scenes"]))
+        return scenes_done(folder, scenes), scenes * int(hyper.get("ensemble", 1))
     try:
         state = json.loads((folder / "checkpoint" / "state.json").read_text())
     except (OSError, json.JSONDecodeError):

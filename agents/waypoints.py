@@ -37,7 +37,7 @@ The direct route is taken unless a waypoint scores higher.
 **An ensemble** (config key ``ensemble``, :class:`ScorerEnsemble`) trains
 several scorers, each on its own training scenes and with its own seed, in
 parallel processes, and scores a candidate by the mean of their logits. Two
-beat one by about 2 points of validation success on both random levels
+beat one by about 2 points of validation success on medium and on hard
 (README, "The hybrid: learned waypoints"), for a second forward pass at the
 first action.
 """
@@ -47,7 +47,7 @@ from __future__ import annotations
 import multiprocessing
 import time
 from collections.abc import Sequence
-from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -185,6 +185,7 @@ class Scorer:
             return self.logits(scenes, torch.as_tensor(candidates)).numpy()
 
     def save(self, path: Path, extra: dict[str, Any]) -> None:
+        """Write the weights, the sizes and ``extra`` (how the policy uses it: :func:`load_waypoint_policy`) to ``path``."""
         import torch
 
         partial = path.with_name(path.name + ".partial")
@@ -233,6 +234,7 @@ class ScorerEnsemble:
         return np.mean([member.score(scene, candidates) for member in self.members], axis=0).astype(np.float32)
 
     def save(self, path: Path, extra: dict[str, Any]) -> None:
+        """Write every member's weights, their seeds, the sizes and ``extra`` (as :meth:`Scorer.save`) to ``path``."""
         import torch
 
         first = self.members[0]
@@ -249,6 +251,8 @@ def load_scorer(path: Path) -> tuple[Scorer | ScorerEnsemble, dict[str, Any]]:
 
     document = torch.load(path, weights_only=True)
     if "members" in document:
+        if "member_seeds" not in document:
+            raise ValueError(f"{path} holds an ensemble's scorers without their member_seeds")
         members = [Scorer.from_state(document, state) for state in document["members"]]
         return ScorerEnsemble(members, document["member_seeds"]), document
     return Scorer.from_state(document, document["state_dict"]), document
@@ -409,10 +413,15 @@ CHUNK_SCENES = 50
 MEMBERS_DIR = "members"
 
 
-def scenes_done(folder: Path) -> int:
-    """Training scenes whose outcomes a waypoint run in ``folder`` has saved, its ensemble's members included."""
-    chunks = [*folder.glob("outcomes/scenes_*[0-9].npz"), *folder.glob(f"{MEMBERS_DIR}/*/outcomes/scenes_*[0-9].npz")]
-    return CHUNK_SCENES * len(chunks)
+def scenes_done(folder: Path, n_scenes: int | None = None) -> int:
+    """Training scenes whose outcomes a waypoint run in ``folder`` has saved, its ensemble's members included.
+
+    A run's last chunk may hold fewer than :data:`CHUNK_SCENES`: with its ``n_scenes`` given, each run
+    counts at most that many.
+    """
+    runs = [folder, *sorted(folder.glob(f"{MEMBERS_DIR}/*"))]
+    counts = [CHUNK_SCENES * len(list(run.glob("outcomes/scenes_*[0-9].npz"))) for run in runs]
+    return sum(counts) if n_scenes is None else sum(min(count, n_scenes) for count in counts)
 
 
 def member_seeds(seed: int, ensemble: int) -> list[int]:
@@ -560,7 +569,9 @@ def train_ensemble(
     (:func:`member_seeds`) and the config without ``ensemble``, in ``out/members/seed_M``, so a rerun
     resumes each from its chunks. The ensemble's held-out picks are measured on the members' held-out scenes
     that no member fitted on (each draws its scenes independently, with replacement).
-    The run's ``wall_s`` is its slowest member's plus its own step: the members run at once.
+    The run's ``wall_s`` is its slowest member's plus its own step: the members run at once. A member that
+    fails stops the others at once (each keeps its finished chunks) and its error is raised. A member's
+    ``config.json`` records the ensemble's command, which is what reruns it.
     """
     import torch
 
@@ -580,11 +591,19 @@ def train_ensemble(
             for member, folder in zip(seeds, folders, strict=True)
         ]
         try:
-            while wait(futures, timeout=2.0, return_when=FIRST_EXCEPTION).not_done:
-                bar.update(min(scenes_done(out), total) - bar.n)
+            while wait(futures, timeout=2.0).not_done:
+                bar.update(scenes_done(out, config.n_scenes) - bar.n)
+                if any(future.done() and future.exception() is not None for future in futures):
+                    break
         finally:
-            bar.update(min(scenes_done(out), total) - bar.n)
+            bar.update(scenes_done(out, config.n_scenes) - bar.n)
             bar.close()
+        failed = [error for future in futures if future.done() and (error := future.exception()) is not None]
+        if failed:
+            # Python 3.11's pool has no public way to stop a running task; its workers are ours alone.
+            for process in getattr(pool, "_processes", {}).values():
+                process.terminate()
+            raise failed[0]
         members = [future.result() for future in futures]
     start = time.perf_counter()
     ensemble = ScorerEnsemble([Scorer.load(folder / "model.zip")[0] for folder in folders], seeds)
@@ -628,6 +647,8 @@ def _ensemble_picks(ensemble: ScorerEnsemble, folders: Sequence[Path], env: Any,
         for key, value in picks.items():
             totals[key] = totals.get(key, 0.0) + n * value
         count += n
+    if count == 0:  # only in a tiny run: every held-out scene was also drawn for a fit
+        return {"heldout_scenes": 0, "heldout_pick_reaches": None, "heldout_direct_reaches": None, "heldout_any_reaches": None}
     return {"heldout_scenes": count, **{key: value / count for key, value in totals.items()}}
 
 

@@ -323,4 +323,13 @@ def test_a_cells_training_progress_counts_steps_or_waypoint_scenes(tmp_path: Pat
     assert comparison._training_progress(waypoint) == (2 * CHUNK_SCENES, 120)  # a partial chunk is not done
     (waypoint / "outcomes" / "scenes_000100.npz").write_bytes(b"")
     assert comparison._training_progress(waypoint) == (120, 120)  # the last chunk holds the 20 left
+    # An ensemble counts its members' scenes, each member's at most its n_scenes.
+    ensemble = tmp_path / "ensemble"
+    ensemble.mkdir()
+    (ensemble / "config.json").write_text(json.dumps({"algo": "waypoint", "hyperparams": {"n_scenes": 120, "ensemble": 2}}))
+    for member, chunks in (("seed_0", 3), ("seed_1", 1)):
+        (ensemble / "members" / member / "outcomes").mkdir(parents=True)
+        for index in range(chunks):
+            (ensemble / "members" / member / "outcomes" / f"scenes_{CHUNK_SCENES * index:06d}.npz").write_bytes(b"")
+    assert comparison._training_progress(ensemble) == (120 + CHUNK_SCENES, 240)
     assert comparison._training_progress(tmp_path / "missing") == (0, None)

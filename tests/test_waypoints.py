@@ -179,3 +179,13 @@ def test_smoke_waypoint_ensemble_trains_each_member_as_its_own_run_and_acts(tmp_
     assert sorted(p.stat().st_mtime_ns for p in (out / "members").glob("*/outcomes/*.npz")) == chunks
     assert again["final"]["success_rate"] == final["success_rate"]
     assert again["final"]["heldout_pick_reaches"] == final["heldout_pick_reaches"]
+
+
+def test_an_ensemble_member_that_fails_raises_its_error(tmp_path: Path) -> None:
+    config = tmp_path / "waypoint.yml"
+    config.write_text(yaml.safe_dump({"NewtonPF/PlanarReach-v1": {"n_scenes": 4, "n_candidates": 3, "epochs": 1, "ensemble": 2}}))
+    broken = tmp_path / "run" / "members" / "seed_1" / "outcomes"
+    broken.mkdir(parents=True)
+    (broken / "scenes_000000.npz").write_bytes(b"not an npz")  # a chunk it takes as done, and cannot read
+    with pytest.raises(ValueError, match="contains pickled"):
+        train_waypoints("NewtonPF/PlanarReach-v1", 0, tmp_path / "run", config, eval_episodes=1, progress=False)
