@@ -1,8 +1,8 @@
 # Learned waypoints (agents/waypoints.py), keyed by env id like the zoo's files; newtonpf train --algo waypoint reads it.
 # n_scenes training scenes, each with the direct route and n_candidates waypoints run in the model, for each of the
 # ensemble's scorers, which train side by side (one process each) and act by their mean logit.
-# Two scorers of 8,000 scenes each train the shipped waypoint-medium and waypoint-hard (about 50 to 55 min each on the
-# 2-core CI machine). Until 2026-12-17 it was one scorer of 2,000 scenes (about 11 min), then one of 8,000 (about
+# Two scorers of 8,000 scenes each train the shipped waypoint-medium and waypoint-hard (51 and 58 min from scratch on
+# the 2-core CI machine). Until 2026-12-17 it was one scorer of 2,000 scenes (about 11 min), then one of 8,000 (about
 # 45 to 50 min); each step gained some 2 points of validation success (README, "The hybrid: learned waypoints").
 NewtonPF/PlanarReach-v1: &planar
   ensemble: 2
