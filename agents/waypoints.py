@@ -184,14 +184,14 @@ class Scorer:
             scenes = torch.as_tensor(scene).expand(len(candidates), -1)
             return self.logits(scenes, torch.as_tensor(candidates)).numpy()
 
+    @property
+    def sizes(self) -> dict[str, Any]:
+        """The sizes a saved file holds, from which :meth:`from_state` rebuilds the network."""
+        return {"scene_dim": self.scene_dim, "candidate_dim": self.candidate_dim, "hidden": self.hidden}
+
     def save(self, path: Path, extra: dict[str, Any]) -> None:
         """Write the weights, the sizes and ``extra`` (how the policy uses it: :func:`load_waypoint_policy`) to ``path``."""
-        import torch
-
-        partial = path.with_name(path.name + ".partial")
-        sizes = {"scene_dim": self.scene_dim, "candidate_dim": self.candidate_dim, "hidden": self.hidden}
-        torch.save({"state_dict": self.net.state_dict(), **sizes, **extra}, partial)
-        partial.replace(path)
+        _save_document(path, {"state_dict": self.net.state_dict(), **self.sizes, **extra})
 
     @classmethod
     def from_state(cls, document: dict[str, Any], state_dict: dict[str, Any]) -> Scorer:
@@ -224,7 +224,7 @@ class ScorerEnsemble:
     def __init__(self, members: Sequence[Scorer], seeds: Sequence[int]) -> None:
         if not members or len(seeds) != len(members):
             raise ValueError(f"an ensemble needs at least one scorer and a seed for each, got {len(members)} and {len(seeds)}")
-        sizes = {(m.scene_dim, m.candidate_dim, m.hidden) for m in members}
+        sizes = {(m.scene_dim, m.candidate_dim, m.hidden) for m in members}  # hashable, unlike Scorer.sizes
         if len(sizes) != 1:
             raise ValueError(f"the ensemble's scorers differ in their sizes (scene, candidate, hidden): {sorted(sizes)}")
         self.members, self.seeds = list(members), [int(seed) for seed in seeds]
@@ -235,14 +235,17 @@ class ScorerEnsemble:
 
     def save(self, path: Path, extra: dict[str, Any]) -> None:
         """Write every member's weights, their seeds, the sizes and ``extra`` (as :meth:`Scorer.save`) to ``path``."""
-        import torch
-
-        first = self.members[0]
-        partial = path.with_name(path.name + ".partial")
-        sizes = {"scene_dim": first.scene_dim, "candidate_dim": first.candidate_dim, "hidden": first.hidden}
         members = [member.net.state_dict() for member in self.members]
-        torch.save({"members": members, "member_seeds": self.seeds, **sizes, **extra}, partial)
-        partial.replace(path)
+        _save_document(path, {"members": members, "member_seeds": self.seeds, **self.members[0].sizes, **extra})
+
+
+def _save_document(path: Path, document: dict[str, Any]) -> None:
+    """``torch.save`` by way of a partial file, so that a kill mid-save leaves the old file whole."""
+    import torch
+
+    partial = path.with_name(path.name + ".partial")
+    torch.save(document, partial)
+    partial.replace(path)
 
 
 def load_scorer(path: Path) -> tuple[Scorer | ScorerEnsemble, dict[str, Any]]:
@@ -590,15 +593,16 @@ def train_ensemble(
             pool.submit(_train_scorer, env_id, member, folder, path, member_entry, eval_episodes, False)
             for member, folder in zip(seeds, folders, strict=True)
         ]
+        failed: list[BaseException] = []
         try:
-            while wait(futures, timeout=2.0).not_done:
+            running = True
+            while running and not failed:
+                done, not_done = wait(futures, timeout=2.0)
                 bar.update(scenes_done(out, config.n_scenes) - bar.n)
-                if any(future.done() and future.exception() is not None for future in futures):
-                    break
+                failed = [error for future in done if (error := future.exception()) is not None]
+                running = bool(not_done)
         finally:
-            bar.update(scenes_done(out, config.n_scenes) - bar.n)
             bar.close()
-        failed = [error for future in futures if future.done() and (error := future.exception()) is not None]
         if failed:
             # Python 3.11's pool has no public way to stop a running task; its workers are ours alone.
             for process in getattr(pool, "_processes", {}).values():
@@ -638,7 +642,7 @@ def _ensemble_picks(ensemble: ScorerEnsemble, folders: Sequence[Path], env: Any,
     count = 0
     for seeds, part in zip(drawn, data, strict=True):
         # Scene i of a run is its i-th seed drawn; keep the held-out rows whose scene no member fitted on.
-        unseen = np.array([int(seed) not in fitted for seed in seeds])
+        unseen = np.isin(seeds, list(fitted), invert=True)
         rows = part["held"] & unseen[part["ids"]]
         n = len(np.unique(part["ids"][rows]))
         if n == 0:
