@@ -34,7 +34,7 @@ def as_finite_array(name: str, value: ArrayLike, shape: tuple[int | None, ...]) 
     ):
         wanted = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
         raise ValueError(f"{name} must have shape {wanted}, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         bad = np.argwhere(~np.isfinite(array))[0]
         index = tuple(int(i) for i in bad)
         raise ValueError(f"{name} must be finite, got {array[index]} at index {index if len(index) > 1 else index[0]}")

@@ -24,7 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from controllers._jit import jit
 from controllers._validation import check_in_range, check_non_negative, check_positive, check_positive_int
-from controllers.damper import certify_margin, damper_scale_kernel
+from controllers.bounded import bound_step
+from controllers.damper import certify_margin
 from controllers.field import PotentialField
 from controllers.newton import DampingParams, newton_step_kernel
 
@@ -59,18 +60,7 @@ def bounded_newton_steps_kernel(  # type: ignore[no-untyped-def]
         )
         if violation != 0:
             continue
-        largest = np.abs(step).max()
-        if largest > max_joint_step:
-            step = step * (max_joint_step / largest)
-        outside = False
-        for j in range(n):
-            target = q[j] + step[j]
-            if target < low[j] or target > high[j]:
-                outside = True
-        if outside:
-            for j in range(n):
-                step[j] = min(max(q[j] + step[j], low[j]), high[j]) - q[j]
-        steps[b] = step * damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, 0.0, margin)
+        steps[b] = bound_step(q, step, max_joint_step, low, high, model, kinds, rho0, fraction, radii, margin)
     return steps
 
 

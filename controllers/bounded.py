@@ -26,10 +26,45 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from controllers._jit import jit
 from controllers._validation import check_in_range, check_non_negative, check_positive
 from controllers.controller import Controller, ControlStep
-from controllers.damper import compute_damper_scale
+from controllers.damper import certify_margin, compute_damper_scale, damper_scale_kernel
 from controllers.field import PotentialField
+
+
+@jit
+def bound_step(q, step, max_joint_step, low, high, model, kinds, rho0, fraction, radii, margin):  # type: ignore[no-untyped-def]
+    """The module docstring's :math:`\\Delta q'` for the finite inner step ``step`` at the finite ``q``, as a new array.
+
+    The one compiled form of the rule: :class:`BoundedController` and the batched labels of
+    :mod:`controllers.batch` both call it. ``low`` and ``high`` are the ``(n,)`` joint limits [rad];
+    ``margin`` is :func:`~controllers.damper.certify_margin`'s [m].
+    """
+    n = q.shape[0]
+    largest = np.abs(step).max()
+    if largest > max_joint_step:
+        step = step * (max_joint_step / largest)
+    else:
+        step = step.copy()
+    outside = False
+    for j in range(n):
+        target = q[j] + step[j]
+        if target < low[j] or target > high[j]:
+            outside = True
+    if outside:  # as SerialChain.stop_at_limits: every joint's step becomes clip(q + step) - q
+        for j in range(n):
+            step[j] = min(max(q[j] + step[j], low[j]), high[j]) - q[j]
+    return step * damper_scale_kernel(q, step, model, kinds, rho0, fraction, radii, 0.0, margin)
+
+
+@jit
+def bounded_step_kernel(q, step, max_joint_step, low, high, model, kinds, rho0, fraction, radii, margin):  # type: ignore[no-untyped-def]
+    """``(step', finite)``: :func:`bound_step`, or ``finite`` False (and zeros) if ``q`` or ``step`` is not finite."""
+    for j in range(q.shape[0]):
+        if not (np.isfinite(q[j]) and np.isfinite(step[j])):
+            return np.zeros(q.shape[0]), False
+    return bound_step(q, step, max_joint_step, low, high, model, kinds, rho0, fraction, radii, margin), True
 
 
 class BoundedController:
@@ -53,6 +88,7 @@ class BoundedController:
         self.max_joint_step = check_positive("max_joint_step", max_joint_step)
         self.damper_fraction = check_in_range("damper_fraction", damper_fraction, 0.0, 1.0, low_open=True)
         self.angle_error = check_non_negative("angle_error", angle_error)
+        self._margin = certify_margin(self.field.chain, self.angle_error)
 
     def reset(self) -> None:
         """Reset the inner controller."""
@@ -61,16 +97,41 @@ class BoundedController:
     def compute_step(self, q: ArrayLike) -> ControlStep:
         """The inner step from ``q`` (``(n,)`` [rad]), bounded and damped; the inner diagnostics unchanged."""
         update = self.inner.compute_step(q)
+        q = np.asarray(q, dtype=np.float64)
         step = update.step
+        field = self.field
+        # This runs at every tick of every route that the lookahead and the waypoint training plan, where checking
+        # every argument again cost a third of a tick: one compiled call does the module docstring's rule, and the
+        # checked path below (the same arithmetic, bit for bit) runs only to raise the clear error for bad input.
+        if type(step) is np.ndarray and step.dtype == np.float64 and q.shape == step.shape == (field.n_joints,):
+            model, kinds, _ = field.packed
+            chain = field.chain
+            low, high = chain.joint_limits.T
+            rho0 = field.params.obstacles.rho0
+            bounded, finite = bounded_step_kernel(
+                q, step, self.max_joint_step, low, high, model, kinds, rho0, self.damper_fraction, chain.sweep_radii, self._margin
+            )
+            if finite:
+                return ControlStep(bounded, update.diagnostics)
+        return ControlStep(self.checked_step(q, step), update.diagnostics)
+
+    def checked_step(self, q: ArrayLike, step: ArrayLike) -> np.ndarray:
+        """The module docstring's :math:`\\Delta q'` for the inner step ``step`` at ``q``, every argument checked.
+
+        :meth:`compute_step` gives the same, bit for bit, from one compiled call.
+
+        Raises:
+            ValueError: If ``q`` or ``step`` is not a finite ``(n,)`` array.
+        """
+        q = self.field.chain.check_configuration(q)
+        step = self.field.chain.check_configuration(step, "step")
         largest = float(np.abs(step).max())
         if largest > self.max_joint_step:
             step = step * (self.max_joint_step / largest)
         # Stopped at the joint limits first, so that the damper judges, and the lookahead's model predicts,
         # the motion the arm will make.
-        q = np.asarray(q, dtype=np.float64)
         step = self.field.chain.stop_at_limits(q, step)
-        step = step * compute_damper_scale(self.field, q, step, self.damper_fraction, angle_error=self.angle_error)
-        return ControlStep(step, update.diagnostics)
+        return step * compute_damper_scale(self.field, q, step, self.damper_fraction, angle_error=self.angle_error)
 
     def __repr__(self) -> str:
         bounds = f"max_joint_step={self.max_joint_step:g}, damper_fraction={self.damper_fraction:g}"

@@ -131,6 +131,14 @@ class SerialChain:
         return freeze(radii)
 
     @cached_property
+    def sweep_joint_reach(self) -> NDArray[np.float64]:
+        r"""``(n,)`` :math:`\max_i R_{ji}` [m per rad]: how far any point of the arm can move per radian of joint :math:`j`
+        alone (:attr:`sweep_radii`); computed once per chain, as :func:`controllers.sweep.find_sweep_entry` asks for it at
+        every step of a plan.
+        """
+        return freeze(self.sweep_radii.max(axis=1))
+
+    @cached_property
     def sweep_reach(self) -> float:
         r"""The largest :math:`\sum_{j \le i} R_{ji}` over links :math:`i` [m per rad]: how far a point of the arm can
         move at most when every joint turns by 1 rad (:attr:`sweep_radii`); computed once per chain, as the damper asks
@@ -161,8 +169,8 @@ class SerialChain:
         itself is returned, bit for bit, when no joint would pass.
         """
         target = q + step
-        low, high = self.joint_limits[:, 0], self.joint_limits[:, 1]
-        if np.any(target < low) or np.any(target > high):
+        low, high = self.joint_limits.T
+        if (target < low).any() or (target > high).any():
             return np.clip(target, low, high) - q
         return step
 

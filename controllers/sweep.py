@@ -93,7 +93,9 @@ def find_sweep_entry(
         :data:`CONTACT_TOLERANCE`.
     """
     if start_clearance is not None and start_clearance > CONTACT_TOLERANCE:
-        if float(np.abs(step) @ radii.max(axis=1)) < start_clearance:  # no link can travel that far
+        # The chain's own radii come with their row maxima computed once, as this runs at every step of a plan.
+        reach = field.chain.sweep_joint_reach if radii is field.chain.sweep_radii else radii.max(axis=1)
+        if float(np.abs(step) @ reach) < start_clearance:  # no link can travel that far
             return None
     model, kinds, _ = field.packed
     t = sweep_entry_kernel(

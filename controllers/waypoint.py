@@ -86,7 +86,7 @@ class WaypointController:
             update = self._to_waypoint.compute_step(q)
             self._steps += 1
             if update.diagnostics.distance_to_goal > self.switch_radius and self._steps <= self.max_waypoint_steps:
-                distance = self._distance_to_goal(self.field.chain.check_configuration(q))
+                distance = self._distance_to_goal(self.field._check_q(q))  # q passed the inner controller's check
                 return ControlStep(update.step, update.diagnostics._replace(distance_to_goal=distance))
             self.heading_to_waypoint = False
         return self._to_goal.compute_step(q)

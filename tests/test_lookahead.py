@@ -7,6 +7,7 @@ import pytest
 
 from controllers import PotentialField, forward_kinematics, plan, planar_arm
 from controllers.bounded import BoundedController
+from controllers.controller import ControlStep, StepDiagnostics
 from controllers.damper import compute_damper_scale
 from controllers.lookahead import REACH_FRACTION, choose_route, sample_waypoints
 from controllers.newton import NewtonController
@@ -64,6 +65,64 @@ def test_bounded_step_stops_each_joint_at_its_limit() -> None:
     clipped = inner * cap
     clipped[14] = 0.0
     np.testing.assert_allclose(free, clipped * compute_damper_scale(field, q, clipped, 0.5), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("angle_error", [0.0, 1.25e-7])
+def test_the_compiled_bounded_step_is_the_checked_one_bit_for_bit(rng: np.random.Generator, angle_error: float) -> None:
+    # compute_step runs the rule in one compiled call; checked_step spells it out with numpy and checks its arguments.
+    field = paper_field()
+    inner = NewtonController(field, 1.0)
+    bounded = BoundedController(NewtonController(field, 1.0), MAX_STEP, 0.5, angle_error)
+    path = plan(bounded, np.zeros(15), max_iterations=300).path
+    at_limit = np.zeros(15)
+    at_limit[14] = np.pi  # the last joint on its limit, which the inner step would push past
+    states = [*path, *(path[-1] + rng.normal(scale=0.05, size=(20, 15))), at_limit]
+    checked = capped = stopped = damped = 0
+    for q in states:
+        if field.evaluate(q, with_gradient=False).violation is not None:
+            continue
+        raw = inner.compute_step(q).step
+        step = bounded.checked_step(q, raw)
+        np.testing.assert_array_equal(bounded.compute_step(q).step, step)
+        checked += 1
+        capped_step = raw * min(1.0, MAX_STEP / np.abs(raw).max())
+        before_damper = field.chain.stop_at_limits(q, capped_step)
+        capped += np.abs(raw).max() > MAX_STEP
+        stopped += before_damper is not capped_step
+        damped += compute_damper_scale(field, q, before_damper, 0.5, angle_error=angle_error) < 1.0
+    assert checked > 40 and capped and stopped and damped  # every branch of the rule was taken
+
+
+class _FixedStep:
+    """A controller that always proposes ``step``, checking nothing."""
+
+    def __init__(self, field: PotentialField, step: object) -> None:
+        self.field = field
+        self.step = step
+
+    def reset(self) -> None:
+        pass
+
+    def compute_step(self, q: object) -> ControlStep:
+        return ControlStep(self.step, StepDiagnostics(0.0, 0.0, 1.0, 0, 0.0, 1.0))  # type: ignore[arg-type]
+
+
+def test_a_bad_inner_step_gets_the_clear_error_not_a_silent_nan() -> None:
+    field = paper_field()
+    q = np.zeros(15)
+    nan_step = np.full(15, 0.01)
+    nan_step[3] = np.nan
+    with pytest.raises(ValueError, match="step must be finite, got nan at index 3"):
+        BoundedController(_FixedStep(field, nan_step), MAX_STEP).compute_step(q)
+    with pytest.raises(ValueError, match=r"step must have shape \(15,\), got shape \(14,\)"):
+        BoundedController(_FixedStep(field, np.zeros(14)), MAX_STEP).compute_step(q)
+    with pytest.raises(ValueError, match="q must be finite, got inf at index 0"):
+        BoundedController(_FixedStep(field, np.zeros(15)), MAX_STEP).compute_step(np.r_[np.inf, np.zeros(14)])
+    expected = BoundedController(_FixedStep(field, np.full(15, 0.001)), MAX_STEP).compute_step(q).step
+    frozen = np.full(15, 0.001)
+    frozen.setflags(write=False)  # as the package's frozen arrays are
+    for step in ([0.001] * 15, frozen):  # any array-like step
+        np.testing.assert_array_equal(BoundedController(_FixedStep(field, step), MAX_STEP).compute_step(q).step, expected)
 
 
 def test_bounded_controller_rejects_bad_arguments() -> None:
