@@ -89,7 +89,7 @@ def time_level(env_id: str, scenes: int, repeats: int) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", type=Path, required=True, help="where to write the figures")
-    parser.add_argument("--scenes", type=int, default=40, help="training scenes per level (default 40)")
+    parser.add_argument("--scenes", type=int, default=30, help="training scenes per level (default 30)")
     parser.add_argument("--repeats", type=int, default=3, help="timed passes over them (default 3)")
     args = parser.parse_args()
     if args.scenes < 1 or args.repeats < 1:

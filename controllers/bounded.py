@@ -88,7 +88,6 @@ class BoundedController:
         self.max_joint_step = check_positive("max_joint_step", max_joint_step)
         self.damper_fraction = check_in_range("damper_fraction", damper_fraction, 0.0, 1.0, low_open=True)
         self.angle_error = check_non_negative("angle_error", angle_error)
-        self._margin = certify_margin(self.field.chain, self.angle_error)
 
     def reset(self) -> None:
         """Reset the inner controller."""
@@ -101,15 +100,16 @@ class BoundedController:
         step = update.step
         field = self.field
         # This runs at every tick of every route that the lookahead and the waypoint training plan, where checking
-        # every argument again cost a third of a tick: one compiled call does the module docstring's rule, and the
+        # every argument again cost some 40 % of a tick: one compiled call does the module docstring's rule, and the
         # checked path below (the same arithmetic, bit for bit) runs only to raise the clear error for bad input.
         if type(step) is np.ndarray and step.dtype == np.float64 and q.shape == step.shape == (field.n_joints,):
             model, kinds, _ = field.packed
             chain = field.chain
             low, high = chain.joint_limits.T
             rho0 = field.params.obstacles.rho0
+            margin = certify_margin(chain, self.angle_error)
             bounded, finite = bounded_step_kernel(
-                q, step, self.max_joint_step, low, high, model, kinds, rho0, self.damper_fraction, chain.sweep_radii, self._margin
+                q, step, self.max_joint_step, low, high, model, kinds, rho0, self.damper_fraction, chain.sweep_radii, margin
             )
             if finite:
                 return ControlStep(bounded, update.diagnostics)

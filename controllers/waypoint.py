@@ -17,6 +17,7 @@ obstacles, and so the repulsion, are the same in both phases.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -86,7 +87,9 @@ class WaypointController:
             update = self._to_waypoint.compute_step(q)
             self._steps += 1
             if update.diagnostics.distance_to_goal > self.switch_radius and self._steps <= self.max_waypoint_steps:
-                distance = self._distance_to_goal(self.field._check_q(q))  # q passed the inner controller's check
+                distance = self._distance_to_goal(self.field._check_q(q))
+                if not math.isfinite(distance):  # a q the inner controller let through: the clear error, not a NaN
+                    self.field.chain.check_configuration(q)
                 return ControlStep(update.step, update.diagnostics._replace(distance_to_goal=distance))
             self.heading_to_waypoint = False
         return self._to_goal.compute_step(q)

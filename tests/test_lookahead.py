@@ -68,11 +68,15 @@ def test_bounded_step_stops_each_joint_at_its_limit() -> None:
 
 
 @pytest.mark.parametrize("angle_error", [0.0, 1.25e-7])
-def test_the_compiled_bounded_step_is_the_checked_one_bit_for_bit(rng: np.random.Generator, angle_error: float) -> None:
+def test_the_compiled_bounded_step_is_the_checked_one_bit_for_bit(
+    rng: np.random.Generator, angle_error: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # compute_step runs the rule in one compiled call; checked_step spells it out with numpy and checks its arguments.
     field = paper_field()
     inner = NewtonController(field, 1.0)
     bounded = BoundedController(NewtonController(field, 1.0), MAX_STEP, 0.5, angle_error)
+    compiled = BoundedController(NewtonController(field, 1.0), MAX_STEP, 0.5, angle_error)
+    monkeypatch.setattr(compiled, "checked_step", None)  # so that the compiled path must give every step compared below
     path = plan(bounded, np.zeros(15), max_iterations=300).path
     at_limit = np.zeros(15)
     at_limit[14] = np.pi  # the last joint on its limit, which the inner step would push past
@@ -83,7 +87,7 @@ def test_the_compiled_bounded_step_is_the_checked_one_bit_for_bit(rng: np.random
             continue
         raw = inner.compute_step(q).step
         step = bounded.checked_step(q, raw)
-        np.testing.assert_array_equal(bounded.compute_step(q).step, step)
+        np.testing.assert_array_equal(compiled.compute_step(q).step, step)
         checked += 1
         capped_step = raw * min(1.0, MAX_STEP / np.abs(raw).max())
         before_damper = field.chain.stop_at_limits(q, capped_step)
@@ -118,6 +122,10 @@ def test_a_bad_inner_step_gets_the_clear_error_not_a_silent_nan() -> None:
         BoundedController(_FixedStep(field, np.zeros(14)), MAX_STEP).compute_step(q)
     with pytest.raises(ValueError, match="q must be finite, got inf at index 0"):
         BoundedController(_FixedStep(field, np.zeros(15)), MAX_STEP).compute_step(np.r_[np.inf, np.zeros(14)])
+    with pytest.raises(ValueError, match="q must be finite, got nan at index 2"):  # the waypoint phase checks q too
+        bad = np.zeros(15)
+        bad[2] = np.nan
+        WaypointController(field, np.array([-1.0, 1.5, 0.0]), lambda f: _FixedStep(f, np.zeros(15))).compute_step(bad)
     expected = BoundedController(_FixedStep(field, np.full(15, 0.001)), MAX_STEP).compute_step(q).step
     frozen = np.full(15, 0.001)
     frozen.setflags(write=False)  # as the package's frozen arrays are
