@@ -64,17 +64,14 @@ def time_level(env_id: str, scenes: int, repeats: int) -> dict[str, float]:
         base: Any = env.unwrapped
         starts.append((policy.expert_field(base.field), base.joint_angles))
     ticks = 0
-
-    def count_ticks(*_: object) -> None:
-        nonlocal ticks
-        ticks += 1
-
-    # One untimed pass, route by route as route_outcomes runs them, counts the ticks (plan's callback fires once per
-    # configuration a controller steps from) and compiles the kernels on a fresh clone.
+    # One untimed pass, route by route as route_outcomes runs them, counts the ticks (the configurations a controller
+    # stepped from: every row of the diagnostics but the one recorded inside a zone after a collision) and compiles
+    # the kernels on a fresh clone.
     for field, q0 in starts:
         for waypoint in [None, *sample_waypoints(field, config.n_candidates, policy.waypoint_rng(field))]:
             route = make_route(policy, field, waypoint)
-            plan(route, q0, tolerance=policy.tolerance, max_iterations=policy.horizon, callback=count_ticks)
+            result = plan(route, q0, tolerance=policy.tolerance, max_iterations=policy.horizon)
+            ticks += len(result.distance_to_goal) - int(result.collided)
     passes = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -2,6 +2,9 @@
 
 The paper's Test 2 counts the iterations until the end effector is within
 0.02 m of the goal; :func:`plan` does exactly that and keeps the whole path.
+It runs any controller one step at a time, and the per-tick expert's routes
+(bounded Newton, directly or by a waypoint) in one compiled call that gives
+the same run bit for bit (:mod:`controllers.compiled_route`).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers._validation import check_positive, check_positive_int
+from controllers.compiled_route import FINISHED, RouteRun, compile_route
 from controllers.controller import Controller, InCollisionError, StepDiagnostics
 from controllers.field import Violation
 from controllers.sweep import compute_sweep_radii, find_sweep_entry
@@ -76,7 +80,7 @@ def plan(
         check_sweep: Certify every step's motion against obstacle zones
             (:mod:`controllers.sweep`), not only the configurations.
         callback: Called as ``callback(k, diagnostics)`` after each evaluation,
-            e.g. to drive a progress bar.
+            e.g. to drive a progress bar. With one, every controller runs step by step.
 
     Returns:
         The :class:`PlanResult`.
@@ -96,7 +100,23 @@ def plan(
     diagnostics: list[StepDiagnostics] = []
     reached = collided = False
     collision: Violation | None = None
-    for iteration in range(max_iterations + 1):
+    first_iteration = 0
+    compiled = compile_route(controller) if check_sweep and callback is None else None
+    if compiled is not None:
+        # The per-tick expert's routes run in one compiled call, the same bit for bit (controllers.compiled_route);
+        # at a step it hands over (a collision, a bad value), the loop below goes on from there.
+        run = compiled.run(q, tolerance, max_iterations)
+        k = run.evaluations
+        if run.status == FINISHED:
+            return _compiled_result(run, field.n_joints, tolerance)
+        path = list(run.path[: k + 1])
+        steps = list(run.steps[:k])
+        diagnostics = [
+            StepDiagnostics(float(value), float(norm), float(clearance), int(active), float(damping), float(distance))
+            for value, norm, clearance, damping, distance, active in zip(*run.columns[:, :k], run.n_active_pairs[:k], strict=True)
+        ]
+        q, first_iteration = path[-1], k
+    for iteration in range(first_iteration, max_iterations + 1):
         try:
             update = controller.compute_step(q)
         except InCollisionError as error:
@@ -136,6 +156,25 @@ def plan(
         reached=reached,
         collided=collided,
         collision=collision,
+    )
+
+
+def _compiled_result(run: RouteRun, n_joints: int, tolerance: float) -> PlanResult:
+    k = run.evaluations
+    distance_to_goal = run.columns[4, :k].copy()
+    return PlanResult(
+        path=run.path[:k].copy(),
+        steps=run.steps[: k - 1].reshape(k - 1, n_joints).copy(),
+        potential=run.columns[0, :k].copy(),
+        gradient_norm=run.columns[1, :k].copy(),
+        min_clearance=run.columns[2, :k].copy(),
+        n_active_pairs=run.n_active_pairs[:k].copy(),
+        damping=run.columns[3, :k].copy(),
+        distance_to_goal=distance_to_goal,
+        iterations=k - 1,
+        reached=bool(distance_to_goal[-1] <= tolerance),
+        collided=False,
+        collision=None,
     )
 
 
