@@ -9,17 +9,23 @@ waypoint agents plans some 34 million such steps per scorer (8,000 scenes of 17
 routes), and a step spent some 40 % of its time in Python between the compiled
 kernels.
 
-:func:`compile_route` recognises those controllers (their exact classes, so a
-subclass that changes a step is never taken for them) and :meth:`CompiledRoute.run`
-runs :func:`~controllers.planner.plan`'s loop for them in one compiled call. It
-calls the compiled kernels the controllers call (:func:`~controllers.newton.newton_step_kernel`,
-:func:`~controllers.bounded.bounded_step_kernel`, :func:`~controllers.sweep.sweep_entry_kernel`),
-with the same arguments in the same order, so every configuration, step and
-diagnostic is the same, bit for bit (a test compares them). Only the ordinary
-steps run here: at a step that enters a forbidden zone, or whose configuration
-or step is not finite, the call stops *before* that step, and ``plan`` takes the
-run over from there in Python, which records the collision or raises the clear
-error exactly as it always has.
+:func:`compile_route` recognises those controllers (their exact classes and
+methods, so that a subclass or a patched method that changes a step is never
+taken for them) and :meth:`CompiledRoute.run` runs :func:`~controllers.planner.plan`'s
+loop for them in one compiled call. Its every value comes from the compiled
+functions the Python loop calls (:func:`~controllers.newton.newton_step_kernel`,
+:func:`~controllers.bounded.bounded_step_kernel`, :func:`~controllers.sweep.sweep_entry_kernel`,
+:func:`~controllers.sweep.travel_bound`, :func:`~controllers.waypoint.end_effector_distance`)
+on the same values, so every configuration, step and diagnostic is the same, bit
+for bit (a test compares them). Only the ordinary steps run here: at a step that
+enters a forbidden zone, or whose configuration or step is not finite, the call
+stops *before* that step, and ``plan`` takes the run over from there in Python,
+which records the collision or raises the clear error exactly as it always has.
+
+The call holds ``max_iterations + 1`` rows of every array from the start, so
+``plan`` runs budgets above :data:`MAX_COMPILED_ITERATIONS` step by step; and it
+cannot be interrupted (Ctrl-C waits for it), which within such a budget of 300-step
+routes is a matter of milliseconds.
 """
 
 from __future__ import annotations
@@ -33,11 +39,14 @@ from controllers._jit import jit
 from controllers.bounded import BoundedController, bounded_step_kernel
 from controllers.controller import Controller
 from controllers.damper import certify_margin
-from controllers.kinematics import chain_arrays, compute_chain_pose
+from controllers.field import PotentialField
+from controllers.kinematics import chain_arrays
 from controllers.newton import NewtonController, newton_step_kernel
-from controllers.sweep import CONTACT_TOLERANCE, MAX_SAMPLES, sweep_entry_kernel
-from controllers.waypoint import WaypointController
+from controllers.sweep import CONTACT_TOLERANCE, MAX_SAMPLES, sweep_entry_kernel, travel_bound
+from controllers.waypoint import WaypointController, end_effector_distance
 
+#: The largest budget run compiled: its arrays take some 16 MB for 15 joints.
+MAX_COMPILED_ITERATIONS = 65_536
 #: :meth:`CompiledRoute.run` ended the run: the goal reached or the budget spent.
 FINISHED = 0
 #: :meth:`CompiledRoute.run` stopped before a step that ``plan`` must take in Python.
@@ -90,7 +99,14 @@ def route_kernel(  # type: ignore[no-untyped-def]
     tolerance,
     max_iterations,
 ):
-    """``plan``'s loop (:mod:`controllers.planner`) for the route the arguments describe; see :meth:`CompiledRoute.run`."""
+    """``plan``'s loop (:mod:`controllers.planner`) for the route the arguments describe.
+
+    Returns:
+        ``(status, evaluations, path, steps, columns, n_active_pairs, heading, waypoint_steps)``: the fields of
+        :class:`RouteRun`, then the waypoint phase's state where the run stopped (``heading`` True while it heads for
+        the waypoint; ``waypoint_steps`` the steps taken towards it), as :class:`~controllers.waypoint.WaypointController`
+        keeps them.
+    """
     n = q0.shape[0]
     path = np.empty((max_iterations + 1, n))
     steps = np.empty((max_iterations, n))
@@ -110,12 +126,7 @@ def route_kernel(  # type: ignore[no-untyped-def]
                 return HANDED_OVER, iteration, path, steps, columns, n_active_pairs, heading_before, waypoint_steps_before
             waypoint_steps += 1
             if distance > switch_radius and waypoint_steps <= max_waypoint_steps:
-                ee = compute_chain_pose(q, *chain)[4]  # chain: kinematics.chain_arrays
-                squared = 0.0
-                for r in range(3):  # numpy's norm of a 3-vector, sqrt(x . x), summed in this order
-                    offset = ee[r] - goal[r]
-                    squared += offset * offset
-                distance = np.sqrt(squared)
+                distance = end_effector_distance(q, chain, goal)
                 if not np.isfinite(distance):
                     return HANDED_OVER, iteration, path, steps, columns, n_active_pairs, heading_before, waypoint_steps_before
             else:
@@ -135,16 +146,14 @@ def route_kernel(  # type: ignore[no-untyped-def]
         if distance <= tolerance or iteration == max_iterations:
             return FINISHED, iteration + 1, path, steps, columns, n_active_pairs, heading, waypoint_steps
         # controllers.sweep.find_sweep_entry: clear without a query if no link can travel as far as the clearance.
-        travel = 0.0
-        for j in range(n):
-            travel += abs(step[j]) * reach[j]
-        if not (clearance > CONTACT_TOLERANCE and travel < clearance):
+        if not (clearance > CONTACT_TOLERANCE and travel_bound(step, reach) < clearance):
             entry = sweep_entry_kernel(q, step, radii, sweep_model, sweep_kinds, sweep_rho0, CONTACT_TOLERANCE, MAX_SAMPLES)
             if entry >= 0.0:  # a collision on the way: plan records it
                 return HANDED_OVER, iteration, path, steps, columns, n_active_pairs, heading_before, waypoint_steps_before
         steps[iteration] = step
         q = q + step
         path[iteration + 1] = q
+    # Not reached (the last iteration returns above); it gives the function one return type.
     return FINISHED, max_iterations + 1, path, steps, columns, n_active_pairs, heading, waypoint_steps
 
 
@@ -180,7 +189,6 @@ class CompiledRoute:
         low, high = chain.joint_limits.T
         # One layout per argument, so that the kernel compiles once.
         self._limits = (np.ascontiguousarray(low), np.ascontiguousarray(high))
-        self._chain = chain_arrays(chain)
         self._radii = chain.sweep_radii
         self._reach = chain.sweep_joint_reach
         model, kinds, _ = field.packed
@@ -188,8 +196,12 @@ class CompiledRoute:
         self._goal = _phase_arrays(goal_phase)
         self._waypoint = self._goal if waypoint_phase is None else _phase_arrays(waypoint_phase)
         self._is_waypoint_route = waypoint_phase is not None
-        # The distance the waypoint phase reports is to the field's own goal (unused on a direct route).
-        self._real_goal = field.goal
+        # The waypoint phase reports the distance to the field's own goal, as WaypointController computes it (both
+        # unused on a direct route).
+        if isinstance(controller, WaypointController):
+            self._chain, self._real_goal = controller._chain, controller.field.goal
+        else:
+            self._chain, self._real_goal = chain_arrays(chain), field.goal
 
     def run(self, q0: NDArray[np.float64], tolerance: float, max_iterations: int) -> RouteRun:
         """``plan``'s loop from the checked ``q0`` until the goal, the budget or a step ``plan`` must take itself.
@@ -208,7 +220,7 @@ class CompiledRoute:
             *self._waypoint,
             self._is_waypoint_route,
             float(switch_radius),
-            int(max_waypoint_steps),
+            max_waypoint_steps,
             self._chain,
             self._real_goal,
             *self._limits,
@@ -223,13 +235,36 @@ class CompiledRoute:
         return RouteRun(int(status), int(evaluations), path, steps, columns, n_active)
 
 
-def _is_bounded_newton(controller: object) -> bool:
-    # The exact classes: a subclass may change what a step is. The bound reads its own field, Newton its packed copy.
+# The methods the compiled loop stands for, as imported: a class patched since (a spy, a mock) runs step by step.
+_ORIGINAL_METHODS: dict[type, object] = {
+    BoundedController: BoundedController.compute_step,
+    NewtonController: NewtonController.compute_step,
+    WaypointController: WaypointController.compute_step,
+}
+
+
+def _is_original(controller: object, cls: type) -> bool:
+    # The exact class (a subclass may change what a step is), its own compute_step, none set on the instance.
     return (
-        type(controller) is BoundedController
-        and type(controller.inner) is NewtonController
-        and controller.field is controller.inner.field
-        and controller.inner._packed[0] is controller.field.packed[0]
+        type(controller) is cls
+        and vars(cls).get("compute_step") is _ORIGINAL_METHODS[cls]
+        and "compute_step" not in vars(controller)
+    )
+
+
+def _is_bounded_newton(controller: object) -> bool:
+    if not _is_original(controller, BoundedController):
+        return False
+    assert isinstance(controller, BoundedController)
+    inner, field = controller.inner, controller.field
+    if not _is_original(inner, NewtonController):
+        return False
+    assert isinstance(inner, NewtonController)
+    # The bound reads its own field, Newton the packed copy it took of its own: the compiled loop takes both as one.
+    return (
+        type(field) is PotentialField
+        and field is inner.field
+        and all(mine is theirs for mine, theirs in zip(inner._packed, field.packed, strict=True))
     )
 
 
@@ -264,10 +299,15 @@ def compile_route(controller: Controller) -> CompiledRoute | None:
     if _is_bounded_newton(controller):
         assert isinstance(controller, BoundedController)
         return CompiledRoute(controller, controller, None)
-    if type(controller) is WaypointController:
+    if _is_original(controller, WaypointController) and type(controller.field) is PotentialField:
+        assert isinstance(controller, WaypointController)
         to_waypoint, to_goal = controller._to_waypoint, controller._to_goal
-        if _is_bounded_newton(to_waypoint) and _is_bounded_newton(to_goal):
+        if (
+            _is_bounded_newton(to_waypoint)
+            and _is_bounded_newton(to_goal)
+            and type(controller.max_waypoint_steps) is int  # as checked at construction, compared as it is
+            and to_waypoint.field.chain is controller.field.chain is to_goal.field.chain
+        ):
             assert isinstance(to_waypoint, BoundedController) and isinstance(to_goal, BoundedController)
-            if to_waypoint.field.chain is controller.field.chain is to_goal.field.chain:
-                return CompiledRoute(controller, to_goal, to_waypoint)
+            return CompiledRoute(controller, to_goal, to_waypoint)
     return None

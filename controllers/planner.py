@@ -4,7 +4,9 @@ The paper's Test 2 counts the iterations until the end effector is within
 0.02 m of the goal; :func:`plan` does exactly that and keeps the whole path.
 It runs any controller one step at a time, and the per-tick expert's routes
 (bounded Newton, directly or by a waypoint) in one compiled call that gives
-the same run bit for bit (:mod:`controllers.compiled_route`).
+the same run bit for bit (:mod:`controllers.compiled_route`), unless a callback
+is given, the sweep is not checked or the budget exceeds
+:data:`~controllers.compiled_route.MAX_COMPILED_ITERATIONS`.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers._validation import check_positive, check_positive_int
-from controllers.compiled_route import FINISHED, RouteRun, compile_route
+from controllers.compiled_route import FINISHED, MAX_COMPILED_ITERATIONS, RouteRun, compile_route
 from controllers.controller import Controller, InCollisionError, StepDiagnostics
 from controllers.field import Violation
 from controllers.sweep import compute_sweep_radii, find_sweep_entry
@@ -101,7 +103,10 @@ def plan(
     reached = collided = False
     collision: Violation | None = None
     first_iteration = 0
-    compiled = compile_route(controller) if check_sweep and callback is None else None
+    # A callback must see each step as it is taken; the compiled loop always certifies the sweep, as the expert does.
+    compiled = None
+    if check_sweep and callback is None and max_iterations <= MAX_COMPILED_ITERATIONS:
+        compiled = compile_route(controller)
     if compiled is not None:
         # The per-tick expert's routes run in one compiled call, the same bit for bit (controllers.compiled_route);
         # at a step it hands over (a collision, a bad value), the loop below goes on from there.

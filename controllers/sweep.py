@@ -70,6 +70,19 @@ def sweep_entry_kernel(q_from, step, radii, model, kinds, rho0, tolerance, max_s
     return t
 
 
+@jit
+def travel_bound(step, reach):  # type: ignore[no-untyped-def]
+    r""":math:`\sum_j \lvert \Delta q_j \rvert \max_i R_{ji}` [m], no link's travel along ``step`` can exceed it.
+
+    ``reach`` is ``(n,)`` :math:`\max_i R_{ji}` (:attr:`~controllers.chain.SerialChain.sweep_joint_reach`). One
+    compiled form, summed in one order, for :func:`find_sweep_entry` and :mod:`controllers.compiled_route`.
+    """
+    travel = 0.0
+    for j in range(step.shape[0]):
+        travel += abs(step[j]) * reach[j]
+    return travel
+
+
 def find_sweep_entry(
     field: PotentialField,
     q_from: NDArray[np.float64],
@@ -95,7 +108,7 @@ def find_sweep_entry(
     if start_clearance is not None and start_clearance > CONTACT_TOLERANCE:
         # The chain's own radii come with their row maxima computed once, as this runs at every step of a plan.
         reach = field.chain.sweep_joint_reach if radii is field.chain.sweep_radii else radii.max(axis=1)
-        if float(np.abs(step) @ reach) < start_clearance:  # no link can travel that far
+        if travel_bound(np.ascontiguousarray(step, dtype=np.float64), reach) < start_clearance:  # no link travels that far
             return None
     model, kinds, _ = field.packed
     t = sweep_entry_kernel(

@@ -23,6 +23,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from controllers._jit import jit
 from controllers._validation import as_finite_array, check_non_negative, check_positive_int
 from controllers.controller import Controller, ControlStep
 from controllers.field import PotentialField
@@ -30,6 +31,21 @@ from controllers.kinematics import chain_arrays, compute_chain_pose
 
 #: Builds a controller on a field; :class:`WaypointController` calls it for each phase.
 ControllerFactory = Callable[[PotentialField], Controller]
+
+
+@jit
+def end_effector_distance(q, chain, point):  # type: ignore[no-untyped-def]
+    r""":math:`\lVert x_{ef}(q) - p \rVert` [m] for ``chain`` as :func:`~controllers.kinematics.chain_arrays` gives it.
+
+    One compiled form, summed in one order, for :class:`WaypointController` and the compiled routes of
+    :mod:`controllers.compiled_route`, so that the two agree on every CPU (numpy's norm leaves the order to BLAS).
+    """
+    ee = compute_chain_pose(q, *chain)[4]
+    squared = 0.0
+    for r in range(3):
+        offset = ee[r] - point[r]
+        squared += offset * offset
+    return np.sqrt(squared)
 
 
 class WaypointController:
@@ -78,8 +94,7 @@ class WaypointController:
         self._steps = 0
 
     def _distance_to_goal(self, q: NDArray[np.float64]) -> float:
-        ee = compute_chain_pose(q, *self._chain)[4]
-        return float(np.linalg.norm(ee - self.field.goal))
+        return float(end_effector_distance(q, self._chain, self.field.goal))
 
     def compute_step(self, q: ArrayLike) -> ControlStep:
         """The current phase's step from ``q`` (``(n,)`` [rad])."""
