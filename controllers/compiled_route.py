@@ -45,7 +45,7 @@ from controllers.newton import NewtonController, newton_step_kernel
 from controllers.sweep import CONTACT_TOLERANCE, MAX_SAMPLES, sweep_entry_kernel, travel_bound
 from controllers.waypoint import WaypointController, end_effector_distance
 
-#: The largest budget run compiled: its arrays take some 16 MB for 15 joints.
+#: The largest budget run compiled: its arrays take some 19 MB for 15 joints.
 MAX_COMPILED_ITERATIONS = 65_536
 #: :meth:`CompiledRoute.run` ended the run: the goal reached or the budget spent.
 FINISHED = 0

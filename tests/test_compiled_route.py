@@ -74,9 +74,9 @@ def test_the_compiled_routes_are_the_step_by_step_ones_bit_for_bit(angle_error: 
         for index, waypoint in enumerate([None, *waypoints]):
             # Beside the goal with no switch radius: the real goal is reached while the route heads for the waypoint.
             switch_radius = 0.0 if index == len(waypoints) else 0.1
-            route = make(field)
-            if waypoint is not None:
-                route = WaypointController(field, waypoint, make, switch_radius, max_waypoint_steps)
+            route: BoundedController | WaypointController = (
+                make(field) if waypoint is None else WaypointController(field, waypoint, make, switch_radius, max_waypoint_steps)
+            )
             assert compile_route(route) is not None
             compiled = plan(route, np.zeros(15), max_iterations=300)
             state = None if waypoint is None else (route.heading_to_waypoint, route._steps)
