@@ -24,7 +24,7 @@ predicts what that expert will do.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from controllers._jit import jit
 from controllers._validation import check_in_range, check_non_negative, check_positive
@@ -103,17 +103,37 @@ class BoundedController:
         # every argument again cost some 40 % of a tick: one compiled call does the module docstring's rule, and the
         # checked path below (the same arithmetic, bit for bit) runs only to raise the clear error for bad input.
         if type(step) is np.ndarray and step.dtype == np.float64 and q.shape == step.shape == (field.n_joints,):
-            model, kinds, _ = field.packed
-            chain = field.chain
-            low, high = chain.joint_limits.T
-            rho0 = field.params.obstacles.rho0
-            margin = certify_margin(chain, self.angle_error)
-            bounded, finite = bounded_step_kernel(
-                q, step, self.max_joint_step, low, high, model, kinds, rho0, self.damper_fraction, chain.sweep_radii, margin
-            )
+            bounded, finite = bounded_step_kernel(q, step, *self.kernel_arguments())
             if finite:
                 return ControlStep(bounded, update.diagnostics)
         return ControlStep(self.checked_step(q, step), update.diagnostics)
+
+    def kernel_arguments(
+        self,
+    ) -> tuple[
+        float,
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.int64],
+        float,
+        float,
+        NDArray[np.float64],
+        float,
+    ]:
+        """What :func:`bounded_step_kernel` takes after ``(q, step)``: ``(max_joint_step, low, high, model, kinds,
+        rho0, damper_fraction, sweep_radii, margin)``, the rule's settings and the field's arrays.
+
+        :meth:`compute_step` and the compiled routes (:mod:`controllers.compiled_route`) both pass exactly this, so
+        that the two cannot read different settings.
+        """
+        field = self.field
+        model, kinds, _ = field.packed
+        chain = field.chain
+        low, high = chain.joint_limits.T
+        margin = certify_margin(chain, self.angle_error)
+        rho0 = field.params.obstacles.rho0
+        return (self.max_joint_step, low, high, model, kinds, rho0, self.damper_fraction, chain.sweep_radii, margin)
 
     def checked_step(self, q: ArrayLike, step: ArrayLike) -> np.ndarray:
         """The module docstring's :math:`\\Delta q'` for the inner step ``step`` at ``q``, every argument checked.

@@ -38,7 +38,6 @@ from numpy.typing import NDArray
 from controllers._jit import jit
 from controllers.bounded import BoundedController, bounded_step_kernel
 from controllers.controller import Controller
-from controllers.damper import certify_margin
 from controllers.field import PotentialField
 from controllers.kinematics import chain_arrays
 from controllers.newton import NewtonController, newton_step_kernel
@@ -52,45 +51,34 @@ FINISHED = 0
 #: :meth:`CompiledRoute.run` stopped before a step that ``plan`` must take in Python.
 HANDED_OVER = 1
 
-# The order of a phase's settings in the kernel's ``phase`` rows.
-_STEP_SIZE, _NORMALIZED, _MAX_DAMPING, _SINGULAR_THRESHOLD, _MAX_JOINT_STEP, _FRACTION, _MARGIN, _RHO0 = range(8)
-
 
 @jit
-def _phase_step(q, model, kinds, settings, phase, low, high, radii):  # type: ignore[no-untyped-def]
+def _phase_step(q, newton_arguments, bound_arguments, rho0):  # type: ignore[no-untyped-def]
     """One phase controller's ``compute_step``: ``(ok, step, value, gradient_norm, min_clearance, n_active, damping, distance)``.
 
     ``ok`` is False where the Python controller would not return a plain step (a violation, a non-finite value).
     """
-    step, value, gradient_norm, min_distance, n_active, damping, distance, violation = newton_step_kernel(
-        q, model, kinds, settings, phase[_STEP_SIZE], phase[_NORMALIZED] > 0.5, phase[_MAX_DAMPING], phase[_SINGULAR_THRESHOLD]
-    )
+    step, value, gradient_norm, min_distance, n_active, damping, distance, violation = newton_step_kernel(q, *newton_arguments)
     if violation != 0:
         return False, step, value, gradient_norm, 0.0, n_active, damping, distance
-    bounded, finite = bounded_step_kernel(
-        q, step, phase[_MAX_JOINT_STEP], low, high, model, kinds, phase[_RHO0], phase[_FRACTION], radii, phase[_MARGIN]
-    )
-    return finite, bounded, value, gradient_norm, min_distance - phase[_RHO0], n_active, damping, distance
+    bounded, finite = bounded_step_kernel(q, step, *bound_arguments)
+    return finite, bounded, value, gradient_norm, min_distance - rho0, n_active, damping, distance
 
 
 @jit
 def route_kernel(  # type: ignore[no-untyped-def]
     q0,
-    goal_model,
-    goal_kinds,
-    goal_settings,
-    goal_phase,
-    waypoint_model,
-    waypoint_kinds,
-    waypoint_settings,
-    waypoint_phase,
+    goal_newton,
+    goal_bound,
+    goal_rho0,
+    waypoint_newton,
+    waypoint_bound,
+    waypoint_rho0,
     has_waypoint,
     switch_radius,
     max_waypoint_steps,
     chain,
     goal,
-    low,
-    high,
     radii,
     reach,
     sweep_model,
@@ -120,7 +108,7 @@ def route_kernel(  # type: ignore[no-untyped-def]
         heading_before, waypoint_steps_before = heading, waypoint_steps
         if heading:  # WaypointController.compute_step
             ok, step, value, gradient_norm, clearance, n_active, damping, distance = _phase_step(
-                q, waypoint_model, waypoint_kinds, waypoint_settings, waypoint_phase, low, high, radii
+                q, waypoint_newton, waypoint_bound, waypoint_rho0
             )
             if not ok:
                 return HANDED_OVER, iteration, path, steps, columns, n_active_pairs, heading_before, waypoint_steps_before
@@ -133,7 +121,7 @@ def route_kernel(  # type: ignore[no-untyped-def]
                 heading = False
         if not heading:
             ok, step, value, gradient_norm, clearance, n_active, damping, distance = _phase_step(
-                q, goal_model, goal_kinds, goal_settings, goal_phase, low, high, radii
+                q, goal_newton, goal_bound, goal_rho0
             )
             if not ok:
                 return HANDED_OVER, iteration, path, steps, columns, n_active_pairs, heading_before, waypoint_steps_before
@@ -186,9 +174,6 @@ class CompiledRoute:
         self.controller = controller
         field = controller.field
         chain = field.chain
-        low, high = chain.joint_limits.T
-        # One layout per argument, so that the kernel compiles once.
-        self._limits = (np.ascontiguousarray(low), np.ascontiguousarray(high))
         self._radii = chain.sweep_radii
         self._reach = chain.sweep_joint_reach
         model, kinds, _ = field.packed
@@ -223,7 +208,6 @@ class CompiledRoute:
             max_waypoint_steps,
             self._chain,
             self._real_goal,
-            *self._limits,
             self._radii,
             self._reach,
             *self._sweep,
@@ -268,29 +252,12 @@ def _is_bounded_newton(controller: object) -> bool:
     )
 
 
-_PhaseArrays = tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]
-
-
-def _phase_arrays(phase: BoundedController) -> _PhaseArrays:
-    # Exactly what BoundedController.compute_step and NewtonController.compute_step read, at the time of the run.
+def _phase_arrays(phase: BoundedController) -> tuple[tuple[object, ...], tuple[object, ...], float]:
+    # Exactly what BoundedController.compute_step and NewtonController.compute_step pass their kernels, at the time of
+    # the run, and the offset of NewtonController's clearance.
     inner = phase.inner
     assert isinstance(inner, NewtonController)
-    model, kinds, settings = inner._packed
-    rho0 = inner.field.params.obstacles.rho0
-    settings_row = np.array(
-        [
-            inner.step_size,
-            float(inner.normalized),
-            inner._max_damping,
-            inner._singular_threshold,
-            phase.max_joint_step,
-            phase.damper_fraction,
-            certify_margin(phase.field.chain, phase.angle_error),
-            rho0,
-        ],
-        dtype=np.float64,
-    )
-    return model, kinds, settings, settings_row
+    return inner.kernel_arguments(), phase.kernel_arguments(), float(inner.field.params.obstacles.rho0)
 
 
 def compile_route(controller: Controller) -> CompiledRoute | None:

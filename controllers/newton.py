@@ -143,18 +143,22 @@ class NewtonController(FieldController):
         """Newton step from ``q`` (``(n,)`` [rad]); see the module docstring."""
         q = self._check_q(q)
         step, value, gradient_norm, min_distance, n_active, damping, distance, violation = newton_step_kernel(
-            q,
-            *self._packed,
-            self.step_size,
-            self.normalized,
-            self._max_damping,
-            self._singular_threshold,
+            q, *self.kernel_arguments()
         )
         self._raise_for(q, violation)
         return ControlStep(
             step,
             StepDiagnostics(value, gradient_norm, min_distance - self.field.params.obstacles.rho0, n_active, damping, distance),
         )
+
+    def kernel_arguments(self) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], float, bool, float, float]:
+        """What :func:`newton_step_kernel` takes after ``q``: the packed field, then
+        ``(step_size, normalized, max_damping, singular_threshold)``.
+
+        :meth:`compute_step` and the compiled routes (:mod:`controllers.compiled_route`) both pass exactly this, so
+        that the two cannot read different settings.
+        """
+        return (*self._packed, self.step_size, self.normalized, self._max_damping, self._singular_threshold)
 
     def compute_direction(self, q: ArrayLike) -> tuple[NDArray[np.float64], float]:
         """The raw direction :math:`d` and :math:`\\lambda` at ``q``, for analysis and tests."""
