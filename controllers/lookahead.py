@@ -32,13 +32,13 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from controllers._jit import jit
 from controllers._validation import check_non_negative, check_positive, check_positive_int
 from controllers.controller import Controller
-from controllers.distance import compute_proximity
-from controllers.field import PotentialField
+from controllers.field import PotentialField, obstacle_query
 from controllers.kinematics import forward_kinematics
 from controllers.planner import GOAL_TOLERANCE, PlanResult, plan
-from controllers.shapes import Capsule
+from controllers.shapes import pack_obstacles
 from controllers.waypoint import ControllerFactory, WaypointController
 
 #: Waypoints lie within this fraction of the arm's length from its first joint.
@@ -61,6 +61,22 @@ class Route(NamedTuple):
     prediction: PlanResult
     candidates_tried: int
     found: bool
+
+
+@jit
+def point_is_outside_influence(point, kinds, parameters, rho1):  # type: ignore[no-untyped-def]
+    """Whether the ``(3,)`` point [m] lies farther than ``rho1`` [m] from every packed obstacle
+    (:func:`~controllers.shapes.pack_obstacles`), the point taken as a zero-radius link.
+
+    The same closed-form queries as :func:`~controllers.distance.compute_proximity` on the same values, so the
+    same answer bit for bit; one compiled call per point because :func:`sample_waypoints` tests some 100 points
+    per scene with 10 obstacles each, which through Python took most of a learned-waypoint agent's first action.
+    """
+    probe = (point[0], point[1], point[2])
+    for k in range(kinds.shape[0]):
+        if not obstacle_query(kinds, parameters, k, probe, probe, 0.0)[0] > rho1:
+            return False
+    return True
 
 
 def sample_waypoints(field: PotentialField, count: int, rng: np.random.Generator) -> NDArray[np.float64]:
@@ -89,6 +105,7 @@ def sample_waypoints(field: PotentialField, count: int, rng: np.random.Generator
     radius = REACH_FRACTION * float(chain.link_lengths.sum())
     dimensions = 2 if chain.is_planar else 3
     rho1 = field.params.obstacles.rho1
+    kinds, parameters = pack_obstacles(field.obstacles)
     waypoints: list[NDArray[np.float64]] = []
     for _ in range(100 * count):
         if len(waypoints) == count:
@@ -98,8 +115,7 @@ def sample_waypoints(field: PotentialField, count: int, rng: np.random.Generator
         offset = np.zeros(3)
         offset[:dimensions] = direction * radius * rng.uniform() ** (1.0 / dimensions)
         point = center + offset
-        probe = Capsule(point, point, 0.0)
-        if all(compute_proximity(probe, obstacle).distance > rho1 for obstacle in field.obstacles):
+        if point_is_outside_influence(point, kinds, parameters, rho1):
             waypoints.append(point)
     return np.array(waypoints, dtype=np.float64).reshape(len(waypoints), 3)
 

@@ -9,7 +9,7 @@ from controllers import PotentialField, forward_kinematics, plan, planar_arm
 from controllers.bounded import BoundedController
 from controllers.controller import ControlStep, StepDiagnostics
 from controllers.damper import compute_damper_scale
-from controllers.lookahead import REACH_FRACTION, choose_route, sample_waypoints
+from controllers.lookahead import REACH_FRACTION, choose_route, point_is_outside_influence, sample_waypoints
 from controllers.newton import NewtonController
 from controllers.paper import PAPER_SETUP, TEST1, TEST2
 from controllers.waypoint import WaypointController
@@ -198,6 +198,30 @@ def test_waypoints_are_seeded_reachable_in_the_plane_and_outside_every_influence
         sample_waypoints(field, -1, np.random.default_rng(0))
     with pytest.raises(ValueError, match="rng"):
         sample_waypoints(field, 1, 0)  # type: ignore[arg-type]
+
+
+def test_the_compiled_influence_test_gives_compute_proximitys_answer_to_the_last_bit() -> None:
+    from conftest import random_rotation
+    from controllers.distance import compute_proximity
+    from controllers.shapes import Box, Capsule, Sphere, pack_obstacles
+
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        obstacles = (
+            Sphere(rng.normal(scale=0.3, size=3), rng.uniform(0.01, 0.1)),
+            Capsule(rng.normal(scale=0.3, size=3), rng.normal(scale=0.3, size=3), rng.uniform(0.01, 0.1)),
+            Box(rng.normal(scale=0.3, size=3), rng.uniform(0.02, 0.2, 3), random_rotation(rng)),
+        )
+        point = rng.normal(scale=0.4, size=3)
+        probe = Capsule(point, point, 0.0)
+        # At rho1 equal to the distance the point is not outside (d > rho1 fails), one ulp below it, it is: a distance
+        # that differed from compute_proximity's by one ulp either way would flip one of the two. Each shape alone,
+        # then all three, where the nearest decides.
+        for scene in [(obstacle,) for obstacle in obstacles] + [obstacles]:
+            kinds, parameters = pack_obstacles(scene)
+            nearest = min(compute_proximity(probe, obstacle).distance for obstacle in scene)
+            assert not point_is_outside_influence(point, kinds, parameters, nearest)
+            assert point_is_outside_influence(point, kinds, parameters, np.nextafter(nearest, -np.inf))
 
 
 def test_the_direct_route_is_kept_when_it_reaches_the_goal() -> None:
