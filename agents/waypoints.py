@@ -37,9 +37,9 @@ The direct route is taken unless a waypoint scores higher.
 **An ensemble** (config key ``ensemble``, :class:`ScorerEnsemble`) trains
 several scorers, each on its own training scenes and with its own seed, in
 parallel processes, and scores a candidate by the mean of their logits. Two
-beat one by about 2 points of validation success on medium and on hard
-(README, "The hybrid: learned waypoints"), for a second forward pass at the
-first action.
+beat one by about 2 points of validation success on medium and on hard, and
+a third one 1.2 more on medium only (README, "The hybrid: learned waypoints"),
+for one more forward pass each at the first action.
 """
 
 from __future__ import annotations

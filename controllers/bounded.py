@@ -121,11 +121,16 @@ class BoundedController:
         NDArray[np.float64],
         float,
     ]:
-        """What :func:`bounded_step_kernel` takes after ``(q, step)``: ``(max_joint_step, low, high, model, kinds,
-        rho0, damper_fraction, sweep_radii, margin)``, the rule's settings and the field's arrays.
+        """What :func:`bounded_step_kernel` takes after ``(q, step)``: the rule's settings and the field's arrays.
 
         :meth:`compute_step` and the compiled routes (:mod:`controllers.compiled_route`) both pass exactly this, so
         that the two cannot read different settings.
+
+        Returns:
+            ``(max_joint_step, low, high, model, kinds, rho0, damper_fraction, sweep_radii, margin)``:
+            :math:`\\Delta q_{max}` [rad], the ``(n,)`` lower and upper joint limits [rad], the field's packed
+            arrays, the forbidden zone's :math:`\\rho_0` [m], :math:`\\eta`, the ``(n,)`` links' sweep radii [m] and
+            :func:`~controllers.damper.certify_margin`'s margin for ``angle_error`` [m].
         """
         field = self.field
         model, kinds, _ = field.packed

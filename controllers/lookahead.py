@@ -65,12 +65,21 @@ class Route(NamedTuple):
 
 @jit
 def point_is_outside_influence(point, kinds, parameters, rho1):  # type: ignore[no-untyped-def]
-    """Whether the ``(3,)`` point [m] lies farther than ``rho1`` [m] from every packed obstacle
-    (:func:`~controllers.shapes.pack_obstacles`), the point taken as a zero-radius link.
+    """Whether ``point`` lies farther than ``rho1`` from every obstacle, the point taken as a zero-radius link.
 
     The same closed-form queries as :func:`~controllers.distance.compute_proximity` on the same values, so the
     same answer bit for bit; one compiled call per point because :func:`sample_waypoints` tests some 100 points
     per scene with 10 obstacles each, which through Python took most of a learned-waypoint agent's first action.
+
+    Args:
+        point: ``(3,)`` position [m].
+        kinds: ``(m,)`` obstacle kind codes, from :func:`~controllers.shapes.pack_obstacles`.
+        parameters: ``(m, 15)`` obstacle parameters [m], from the same.
+        rho1: The influence radius [m].
+
+    Returns:
+        True if every obstacle's signed distance to ``point`` exceeds ``rho1`` (so True without obstacles, and
+        False for a NaN distance).
     """
     probe = (point[0], point[1], point[2])
     for k in range(kinds.shape[0]):

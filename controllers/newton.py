@@ -152,11 +152,16 @@ class NewtonController(FieldController):
         )
 
     def kernel_arguments(self) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], float, bool, float, float]:
-        """What :func:`newton_step_kernel` takes after ``q``: the packed field, then
-        ``(step_size, normalized, max_damping, singular_threshold)``.
+        """What :func:`newton_step_kernel` takes after ``q``.
 
         :meth:`compute_step` and the compiled routes (:mod:`controllers.compiled_route`) both pass exactly this, so
         that the two cannot read different settings.
+
+        Returns:
+            ``(model, kinds, settings, step_size, normalized, max_damping, singular_threshold)``: the field's packed
+            arrays (:attr:`~controllers.field.PotentialField.packed`), :math:`\\alpha` (> 0; [rad] when
+            normalised), the normalised form's flag, and :math:`\\lambda_{max}` and the singular-value threshold,
+            both absolute (times the attraction gain).
         """
         return (*self._packed, self.step_size, self.normalized, self._max_damping, self._singular_threshold)
 

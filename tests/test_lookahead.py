@@ -5,13 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import random_rotation
 from controllers import PotentialField, forward_kinematics, plan, planar_arm
 from controllers.bounded import BoundedController
 from controllers.controller import ControlStep, StepDiagnostics
 from controllers.damper import compute_damper_scale
+from controllers.distance import compute_proximity
 from controllers.lookahead import REACH_FRACTION, choose_route, point_is_outside_influence, sample_waypoints
 from controllers.newton import NewtonController
 from controllers.paper import PAPER_SETUP, TEST1, TEST2
+from controllers.shapes import Box, Capsule, Sphere, pack_obstacles
 from controllers.waypoint import WaypointController
 
 MAX_STEP = 0.02
@@ -200,11 +203,7 @@ def test_waypoints_are_seeded_reachable_in_the_plane_and_outside_every_influence
         sample_waypoints(field, 1, 0)  # type: ignore[arg-type]
 
 
-def test_the_compiled_influence_test_gives_compute_proximitys_answer_to_the_last_bit() -> None:
-    from conftest import random_rotation
-    from controllers.distance import compute_proximity
-    from controllers.shapes import Box, Capsule, Sphere, pack_obstacles
-
+def test_the_compiled_influence_test_answers_as_compute_proximity_to_the_last_bit() -> None:
     rng = np.random.default_rng(11)
     for _ in range(300):
         obstacles = (
