@@ -168,7 +168,7 @@ class RouteRun(NamedTuple):
 
 
 class CompiledRoute:
-    """A recognised controller (:func:`compile_route`) with the arrays its compiled run takes."""
+    """A recognised controller (:func:`compile_route`) with the arguments its compiled run takes."""
 
     def __init__(self, controller: Controller, goal_phase: BoundedController, waypoint_phase: BoundedController | None) -> None:
         self.controller = controller
@@ -178,8 +178,8 @@ class CompiledRoute:
         self._reach = chain.sweep_joint_reach
         model, kinds, _ = field.packed
         self._sweep = (model, kinds, float(field.params.obstacles.rho0))
-        self._goal = _phase_arrays(goal_phase)
-        self._waypoint = self._goal if waypoint_phase is None else _phase_arrays(waypoint_phase)
+        self._goal = _phase_arguments(goal_phase)
+        self._waypoint = self._goal if waypoint_phase is None else _phase_arguments(waypoint_phase)
         self._is_waypoint_route = waypoint_phase is not None
         # The waypoint phase reports the distance to the field's own goal, as WaypointController computes it (both
         # unused on a direct route).
@@ -252,7 +252,7 @@ def _is_bounded_newton(controller: object) -> bool:
     )
 
 
-def _phase_arrays(phase: BoundedController) -> tuple[tuple[object, ...], tuple[object, ...], float]:
+def _phase_arguments(phase: BoundedController) -> tuple[tuple[object, ...], tuple[object, ...], float]:
     # Exactly what BoundedController.compute_step and NewtonController.compute_step pass their kernels, at the time of
     # the run, and the offset of NewtonController's clearance.
     inner = phase.inner
