@@ -26,6 +26,13 @@ networks instead (the learner's is ``256x3``): does a larger network close the g
 held-out error? ::
 
     .venv/bin/python studies/imitation_fit.py --nets 256x3 512x3 1024x3 --data results/pairs.npz --json results/nets.json
+
+With ``--ensemble K`` it fits the ``gap_rows`` variant K times instead, with torch seeds ``--seed`` to ``--seed`` +
+K - 1, and scores the mean of their actions on the held-out pairs: does averaging independent fits close the gap? It
+also reports how the members' disagreement on a held-out pair (the RMS of their actions about their mean) ranks with
+the mean's error there (Spearman's rho), which decides whether a learner could tell its own large errors apart::
+
+    .venv/bin/python studies/imitation_fit.py --ensemble 5 --data results/pairs.npz --json results/ensemble.json
 """
 
 from __future__ import annotations
@@ -95,6 +102,7 @@ def fit(
     seed: int,
     used: np.ndarray | None = None,
     hidden: tuple[int, ...] = LEARNER_NET,
+    predictions: list[np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Fit a ReLU network to the labels; its RMS action errors on the training and the held-out pairs.
 
@@ -112,6 +120,8 @@ def fit(
         seed: Seeds torch's initialisation and the batches' order.
         used: Which pairs may be trained on, shape ``(N,)``, bool (default: all).
         hidden: The hidden layers' widths (default: the DAgger learner's 3 x 256).
+        predictions: If given, the final network's clipped actions on the held-out pairs, shape ``(held.sum(), 15)``,
+            are appended to it.
 
     Returns:
         ``epochs``, ``gradient_steps``, ``training_pairs``, ``inputs`` (D), ``hidden``, and the RMS errors after
@@ -155,6 +165,9 @@ def fit(
                 best = min(best, rms(test))
             if taken == steps:
                 break
+    if predictions is not None:
+        with torch.no_grad():
+            predictions.append(torch.clamp(network(x[test]), -1.0, 1.0).numpy())
     return {
         "epochs": epochs,
         "gradient_steps": steps,
@@ -164,6 +177,31 @@ def fit(
         "train_rms": rms(train),
         "heldout_rms": rms(test),
         "best_heldout_rms": best,
+    }
+
+
+def ensemble_figures(actions: np.ndarray, labels: np.ndarray) -> dict[str, float]:
+    """The held-out RMS of the members' mean action, and how their disagreement ranks with its error.
+
+    Args:
+        actions: The members' clipped actions on the held-out pairs, shape ``(K, N, 15)``, in action units.
+        labels: The expert's actions there, shape ``(N, 15)``.
+
+    Returns:
+        ``heldout_rms`` of the mean action over all pairs and joints; ``spearman_disagreement_error``, the rank
+        correlation over the N pairs between the members' RMS about their mean and the mean's RMS error; and
+        ``heldout_rms_agreed_half``, the mean's RMS on the half of the pairs where the members disagree least.
+    """
+    from scipy.stats import spearmanr
+
+    mean = actions.mean(axis=0)
+    error = np.sqrt(((mean - labels) ** 2).mean(axis=1))
+    disagreement = np.sqrt(((actions - mean) ** 2).mean(axis=(0, 2)))
+    agreed = disagreement <= np.median(disagreement)
+    return {
+        "heldout_rms": float(np.sqrt(((mean - labels) ** 2).mean())),
+        "spearman_disagreement_error": float(spearmanr(disagreement, error).statistic),
+        "heldout_rms_agreed_half": float(np.sqrt((error[agreed] ** 2).mean())),
     }
 
 
@@ -203,6 +241,12 @@ def main() -> None:
         metavar="WIDTHxDEPTH",
         help="fit the gap_rows variant with each of these networks instead (e.g. 256x3 512x3 1024x3)",
     )
+    study.add_argument(
+        "--ensemble",
+        type=int,
+        metavar="K",
+        help="fit the gap_rows variant K times (torch seeds --seed to --seed + K - 1) and score their mean instead",
+    )
     parser.add_argument(
         "--data",
         type=Path,
@@ -211,6 +255,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.pairs < 100 or args.epochs < 1:
         parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
+    if args.ensemble is not None and not 2 <= args.ensemble <= 32:
+        parser.error(f"--ensemble must lie in [2, 32], got {args.ensemble}")
     if args.data is not None and args.data.exists():
         with np.load(args.data) as stored:
             # A file from another collection would give figures that the command line does not describe.
@@ -256,6 +302,18 @@ def main() -> None:
             figures = fit(inputs, labels, held, args.epochs, args.seed, hidden=hidden)
             result["nets"].append(figures)
             print(fit_line(f"{hidden[0]} x {len(hidden)}", figures), flush=True)
+    elif args.ensemble:
+        inputs = stacked(VARIANTS["gap_rows"])
+        actions: list[np.ndarray] = []
+        result["members"] = []
+        for member in range(args.ensemble):
+            figures = fit(inputs, labels, held, args.epochs, args.seed + member, predictions=actions)
+            result["members"].append(figures)
+            print(fit_line(f"member {member}", figures), flush=True)
+        result["ensemble"] = ensemble_figures(np.stack(actions), labels[held])
+        figures = result["ensemble"]
+        rho = figures["spearman_disagreement_error"]
+        print(f"the mean of {args.ensemble}: held out {figures['heldout_rms']:.3f}; disagreement vs its error: rho {rho:.2f}")
     else:
         for name, keys in VARIANTS.items():
             figures = fit(stacked(keys), labels, held, args.epochs, args.seed)
