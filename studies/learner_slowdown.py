@@ -1,0 +1,103 @@
+"""Does an imitation learner collide because its steps are too large? (README, imitation).
+
+    .venv/bin/python studies/learner_slowdown.py --scales 1 0.75 0.5 0.25 --episodes 200 \
+        --json results/learner_slowdown.json
+
+Drives ``--episodes`` validation scenes of ``--env`` (seeds from ``--seed``) with a trained agent
+(``--agent``, default the shipped DAgger learner ``pretrained:dagger-medium``) whose every action is
+multiplied by a scale ``s`` in (0, 1], for each ``s`` of ``--scales``, and counts its successes,
+collisions and timeouts (the 300-tick limit). One tick of full action turns each joint by 0.02 rad, so
+``s`` < 1 is the same policy moving ``s`` times as fast. If the learner crashed because one tick's error
+closes a gap before the next tick can correct it, as noise does to the expert (``studies/expert_noise.py``),
+a slower learner would crash less; if it steers into the obstacles, it crashes all the same, only later.
+
+The default seeds (908,000 on) are validation scenes that no training run or model choice had used when
+this study was written. A study, not a test: its figures depend on the episode count. 200 episodes per
+scale on medium took 1.5 to 3 min per scale on one core of the 2-core CI machine (a slower learner takes
+more ticks), two scales side by side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.evaluation import make_env, run_episode
+from agents.loading import load_agent, read_agent_card
+from agents.seeds import VALIDATION_END, VALIDATION_SEED
+
+
+class ScaledPolicy:
+    """A loaded SB3 model whose deterministic action is multiplied by ``scale`` (the evaluator's ``predict``)."""
+
+    def __init__(self, model: Any, scale: float) -> None:
+        self.model, self.scale = model, scale
+
+    def predict(self, observation: Any, episode_start: Any = None, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        action, _ = self.model.predict(observation, deterministic=True)
+        return (self.scale * np.asarray(action)).astype(np.float32), None
+
+
+def scale_value(text: str) -> float:
+    """A scale in (0, 1] (an ``argparse`` type).
+
+    Raises:
+        argparse.ArgumentTypeError: If ``text`` is not a number in (0, 1].
+    """
+    try:
+        value = float(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"a scale is a number in (0, 1], got {text!r}") from error
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a scale must lie in (0, 1], got {value}")
+    return value
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agent", default="pretrained:dagger-medium", help="PATH, ALGO:PATH or pretrained:NAME")
+    parser.add_argument("--env", default="NewtonPF/PlanarReach-v1")
+    parser.add_argument("--scales", type=scale_value, nargs="+", default=[1.0, 0.75, 0.5, 0.25])
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=908_000, help="the first validation scene (default 908,000)")
+    parser.add_argument("--json", type=Path, help="write the figures here")
+    args = parser.parse_args()
+    low, high = VALIDATION_SEED, VALIDATION_END
+    if args.episodes < 1 or not low <= args.seed <= high - args.episodes:
+        parser.error(
+            f"--episodes must be >= 1 and the scenes validation ones, seeds in [{low}, {high}), "
+            f"got --seed {args.seed} and --episodes {args.episodes}"
+        )
+    env = make_env(args.env, **read_agent_card(args.agent).get("env_kwargs", {}))
+    _, model = load_agent(args.agent, env)
+    result: dict[str, Any] = {"agent": args.agent, "env": args.env, "first_seed": args.seed, "scales": []}
+    for scale in args.scales:
+        records = [run_episode(env, ScaledPolicy(model, scale), args.seed + index) for index in range(args.episodes)]
+        success = float(np.mean([record.success for record in records]))
+        collision = float(np.mean([record.collision for record in records]))
+        figures = {
+            "scale": scale,
+            "success_rate": success,
+            "collision_rate": collision,
+            "timeout_rate": 1.0 - success - collision,
+            "mean_steps": float(np.mean([record.steps for record in records])),
+        }
+        result["scales"].append(figures)
+        print(
+            f"scale {scale:.2f}: success {100 * success:.1f} %, collisions {100 * collision:.1f} %, "
+            f"timeouts {100 * figures['timeout_rate']:.1f} %, mean ticks {figures['mean_steps']:.0f}",
+            flush=True,
+        )
+    env.close()
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
