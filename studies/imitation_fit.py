@@ -181,27 +181,37 @@ def fit(
 
 
 def ensemble_figures(actions: np.ndarray, labels: np.ndarray) -> dict[str, float]:
-    """The held-out RMS of the members' mean action, and how their disagreement ranks with its error.
+    """The RMS error of the members' mean action against the expert's, and how their disagreement ranks with it.
 
     Args:
-        actions: The members' clipped actions on the held-out pairs, shape ``(K, N, 15)``, in action units.
-        labels: The expert's actions there, shape ``(N, 15)``.
+        actions: The members' clipped actions on the N held-out pairs, shape ``(K, N, 15)``, in the [-1, 1] action
+            units.
+        labels: The expert's actions there, shape ``(N, 15)``, in the same units.
 
     Returns:
-        ``heldout_rms`` of the mean action over all pairs and joints; ``spearman_disagreement_error``, the rank
-        correlation over the N pairs between the members' RMS about their mean and the mean's RMS error; and
-        ``heldout_rms_agreed_half``, the mean's RMS on the half of the pairs where the members disagree least.
+        ``heldout_rms``, the RMS over all pairs and joints of the mean action minus the label;
+        ``spearman_disagreement_error``, the rank correlation over the N pairs between the members' disagreement
+        (the RMS of their actions about their mean) and the mean's RMS error; and ``heldout_rms_agreed_half`` and
+        ``heldout_rms_other_half``, the mean's RMS error on the N // 2 pairs where the members disagree least and
+        on the rest.
+
+    Raises:
+        ValueError: If the shapes do not match.
     """
     from scipy.stats import spearmanr
 
+    if actions.ndim != 3 or actions.shape[1:] != labels.shape:
+        raise ValueError(f"actions must have shape (K, *labels.shape) = (K, {labels.shape}), got {actions.shape}")
     mean = actions.mean(axis=0)
     error = np.sqrt(((mean - labels) ** 2).mean(axis=1))
     disagreement = np.sqrt(((actions - mean) ** 2).mean(axis=(0, 2)))
-    agreed = disagreement <= np.median(disagreement)
+    agreed = np.zeros(len(labels), dtype=bool)
+    agreed[np.argsort(disagreement, kind="stable")[: len(labels) // 2]] = True
     return {
         "heldout_rms": float(np.sqrt(((mean - labels) ** 2).mean())),
         "spearman_disagreement_error": float(spearmanr(disagreement, error).statistic),
         "heldout_rms_agreed_half": float(np.sqrt((error[agreed] ** 2).mean())),
+        "heldout_rms_other_half": float(np.sqrt((error[~agreed] ** 2).mean())),
     }
 
 
@@ -312,8 +322,11 @@ def main() -> None:
             print(fit_line(f"member {member}", figures), flush=True)
         result["ensemble"] = ensemble_figures(np.stack(actions), labels[held])
         figures = result["ensemble"]
-        rho = figures["spearman_disagreement_error"]
+        rho, agreed, other = (
+            figures[key] for key in ("spearman_disagreement_error", "heldout_rms_agreed_half", "heldout_rms_other_half")
+        )
         print(f"the mean of {args.ensemble}: held out {figures['heldout_rms']:.3f}; disagreement vs its error: rho {rho:.2f}")
+        print(f"  where the members agree most (half of the pairs): {agreed:.3f}; on the rest: {other:.3f}")
     else:
         for name, keys in VARIANTS.items():
             figures = fit(stacked(keys), labels, held, args.epochs, args.seed)

@@ -11,10 +11,10 @@ collisions and timeouts (the 300-tick limit). One tick of full action turns each
 closes a gap before the next tick can correct it, as noise does to the expert (``studies/expert_noise.py``),
 a slower learner would crash less; if it steers into the obstacles, it crashes all the same, only later.
 
-The default seeds (908,000 on) are validation scenes that no training run or model choice had used when
-this study was written. A study, not a test: its figures depend on the episode count. 200 episodes per
-scale on medium took 1.5 to 3 min per scale on one core of the 2-core CI machine (a slower learner takes
-more ticks), two scales side by side.
+``--env`` defaults to the env the agent trained on (its card's); an agent that acts through a wrapper
+is refused. The default seeds (908,000 on) are validation scenes that no training run or model choice had
+used when this study was written. A study, not a test: its figures depend on the episode count. The command
+above took 7 min on one core of the 2-core CI machine (AMD EPYC), the scales one after another.
 """
 
 from __future__ import annotations
@@ -33,7 +33,11 @@ from agents.seeds import VALIDATION_END, VALIDATION_SEED
 
 
 class ScaledPolicy:
-    """A loaded SB3 model whose deterministic action is multiplied by ``scale`` (the evaluator's ``predict``)."""
+    """A loaded SB3 model whose deterministic action is multiplied by ``scale``.
+
+    Its ``predict`` has the signature the evaluator calls (:func:`agents.evaluation.run_episode`); it always acts
+    deterministically, and ignores ``episode_start`` (the learners here have no memory).
+    """
 
     def __init__(self, model: Any, scale: float) -> None:
         self.model, self.scale = model, scale
@@ -61,7 +65,7 @@ def scale_value(text: str) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agent", default="pretrained:dagger-medium", help="PATH, ALGO:PATH or pretrained:NAME")
-    parser.add_argument("--env", default="NewtonPF/PlanarReach-v1")
+    parser.add_argument("--env", help="one of our ids (default: the env the agent trained on, from its card)")
     parser.add_argument("--scales", type=scale_value, nargs="+", default=[1.0, 0.75, 0.5, 0.25])
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=908_000, help="the first validation scene (default 908,000)")
@@ -73,9 +77,14 @@ def main() -> None:
             f"--episodes must be >= 1 and the scenes validation ones, seeds in [{low}, {high}), "
             f"got --seed {args.seed} and --episodes {args.episodes}"
         )
-    env = make_env(args.env, **read_agent_card(args.agent).get("env_kwargs", {}))
+    card = read_agent_card(args.agent)
+    if card.get("env_wrapper") is not None:
+        # Through a wrapper (a residual on the expert, end-effector actions) a scaled action is no slower arm.
+        parser.error(f"{args.agent} acts through the wrapper {card['env_wrapper']!r}; this study scales joint actions")
+    env_id = args.env or card.get("env_id", "NewtonPF/PlanarReach-v1")
+    env = make_env(env_id, **card.get("env_kwargs", {}))
     _, model = load_agent(args.agent, env)
-    result: dict[str, Any] = {"agent": args.agent, "env": args.env, "first_seed": args.seed, "scales": []}
+    result: dict[str, Any] = {"agent": args.agent, "env": env_id, "first_seed": args.seed, "scales": []}
     for scale in args.scales:
         records = [run_episode(env, ScaledPolicy(model, scale), args.seed + index) for index in range(args.episodes)]
         success = float(np.mean([record.success for record in records]))
@@ -84,7 +93,7 @@ def main() -> None:
             "scale": scale,
             "success_rate": success,
             "collision_rate": collision,
-            "timeout_rate": 1.0 - success - collision,
+            "timeout_rate": float(np.mean([not (record.success or record.collision) for record in records])),
             "mean_steps": float(np.mean([record.steps for record in records])),
         }
         result["scales"].append(figures)

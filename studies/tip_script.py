@@ -27,7 +27,11 @@ from agents.seeds import TEST_SEED
 
 WRAPPER = "gym_newtonpf.end_effector_action.EndEffectorShapeTowardGoal"
 #: Each setting: its name in the JSON, the safety filter (:func:`agents.evaluation.safety_filter_setting`).
-SETTINGS = {"scale": ("filter", True), "project": ("project_filter", "project"), "off": ("no_filter", False)}
+SETTINGS: dict[str, tuple[str, bool | str]] = {
+    "scale": ("filter", True),
+    "project": ("project_filter", "project"),
+    "off": ("no_filter", False),
+}
 
 
 def main() -> None:
