@@ -5,8 +5,9 @@
 
 Drives ``--episodes`` validation scenes of ``--env`` (seeds from ``--seed``) with a trained agent
 (``--agent``, default the shipped DAgger learner ``pretrained:dagger-medium``) whose every action is
-multiplied by a scale ``s`` in (0, 1], for each ``s`` of ``--scales``, and counts its successes,
-collisions and timeouts (the 300-tick limit). One tick of full action turns each joint by 0.02 rad, so
+multiplied by a scale ``s`` in (0, 1], for each ``s`` of ``--scales``, and reports its success and
+collision rates with their 95 % intervals (the evaluator's summary, as ``newtonpf eval`` writes it) and its
+timeouts (the 300-tick limit). One tick of full action turns each joint by 0.02 rad, so
 ``s`` < 1 is the same policy moving ``s`` times as fast. If the learner crashed because one tick's error
 closes a gap before the next tick can correct it, as noise does to the expert (``studies/expert_noise.py``),
 a slower learner would crash less; if it steers into the obstacles, it crashes all the same, only later.
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 import gym_newtonpf  # noqa: F401  (registers the envs)
-from agents.evaluation import make_env, run_episode
+from agents.evaluation import format_rate, make_env, run_episode, summarise
 from agents.loading import load_agent, read_agent_card
 from agents.seeds import VALIDATION_END, VALIDATION_SEED
 
@@ -87,19 +88,16 @@ def main() -> None:
     result: dict[str, Any] = {"agent": args.agent, "env": env_id, "first_seed": args.seed, "scales": []}
     for scale in args.scales:
         records = [run_episode(env, ScaledPolicy(model, scale), args.seed + index) for index in range(args.episodes)]
-        success = float(np.mean([record.success for record in records]))
-        collision = float(np.mean([record.collision for record in records]))
-        figures = {
-            "scale": scale,
-            "success_rate": success,
-            "collision_rate": collision,
-            "timeout_rate": float(np.mean([not (record.success or record.collision) for record in records])),
-            "mean_steps": float(np.mean([record.steps for record in records])),
-        }
-        result["scales"].append(figures)
+        # The evaluator's own summary, so that the rates and their 95 % intervals are computed as everywhere else.
+        summary = summarise(env_id, f"{args.agent} x {scale}", args.seed, records)
+        summary["scale"] = scale
+        summary["timeout_rate"] = float(np.mean([not (record.success or record.collision) for record in records]))
+        result["scales"].append(summary)
+        success = format_rate(summary["success_rate"], summary["success_ci95"])
+        collisions = format_rate(summary["collision_rate"], summary["collision_ci95"])
         print(
-            f"scale {scale:.2f}: success {100 * success:.1f} %, collisions {100 * collision:.1f} %, "
-            f"timeouts {100 * figures['timeout_rate']:.1f} %, mean ticks {figures['mean_steps']:.0f}",
+            f"scale {scale:.2f}: success {success}, collisions {collisions}, "
+            f"timeouts {100 * summary['timeout_rate']:.1f} %, mean ticks {summary['mean_steps']:.0f}",
             flush=True,
         )
     env.close()
