@@ -30,6 +30,13 @@ so a function of the scene, the start and the states visited so far, never of
 what the learner will do next. Replanning is off because the learner leaves the
 expert's predicted path at once, and a plan per label costs 5 to 20 ms.
 
+**Which expert.** Newton's method labels by default; ``expert_method: gradient`` has gradient descent label
+instead, bounded and passed through the velocity damper the same way, and ``expert_damping`` gives Newton's
+method a heavier damping :math:`\lambda`. Both steps follow the state more smoothly than the default Newton
+step :math:`(\lvert H \rvert + \lambda I)^{-1} g` (:math:`\lvert H \rvert`: the Hessian with its eigenvalues'
+magnitudes), which turns sharply near obstacles, so a network fits them more closely, for a weaker expert; their
+learners still collide (README, imitation).
+
 **The damper as a loss** (``safety_weight`` :math:`w > 0`). The expert never
 closes a gap fast: its damper keeps every first-order closing :math:`r_i^\top
 \Delta q` of link :math:`i`'s nearest gap :math:`c_i` within :math:`\eta c_i`
@@ -82,7 +89,7 @@ from agents.training import _write_json, make_training_env, open_run_folder, sav
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
 from controllers.damper import compute_gap_rows
-from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy
+from gym_newtonpf.expert import DAMPER_FRACTION, DEFAULT_GAINS, DEFAULT_LOOKAHEAD, ControllerPolicy, uniform_damping
 
 IMITATION_RUNS = ("bc", "dagger")
 #: The damper loss's forms (module docstring).
@@ -91,6 +98,9 @@ DAMPER_LOSS_FORMS = ("scale", "hinge")
 NO_OBSTACLE_GAP = 1e3
 #: Share of the first round's expert episodes held out of the fit.
 HELDOUT_SHARE = 0.1
+#: The controllers that may label. Not momentum: its step carries a velocity built from its own earlier steps, which
+#: the learner did not take, so its label at a visited state would not be a function of what the expert knows there.
+LABELLING_METHODS = ("newton", "gradient")
 
 
 @dataclass(frozen=True)
@@ -107,6 +117,10 @@ class ImitationConfig:
         policy_kwargs: SB3 ``policy_kwargs`` of the PPO ``MultiInputPolicy`` (a zoo-style string or a dict).
         expert_lookahead: The labelling expert's waypoints (0: reactive).
         expert_gains: The labelling expert's gains (``"margin"`` or ``"paper"``).
+        expert_method: The labelling expert's controller, one of :data:`LABELLING_METHODS`: ``"newton"`` (the
+            default) or ``"gradient"`` (gradient descent, whose step is a smoother function of the state).
+        expert_damping: Newton's damping :math:`\bar\lambda_{max} = \bar\epsilon` [m^2] (> 0; both
+            :class:`~controllers.newton.DampingParams` fields), or ``None`` for its defaults (1 m^2).
         env_kwargs: ``gym.make`` keyword arguments (e.g. ``{"obstacle_slots": 16}``).
         safety_weight: :math:`w \ge 0` of the damper loss (module docstring); 0 fits the actions alone.
         safety_loss: The damper loss's form, ``"scale"`` (:math:`(1 - s_i)^2`) or ``"hinge"`` (module docstring).
@@ -122,6 +136,8 @@ class ImitationConfig:
     policy_kwargs: Any = "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-2.0)"
     expert_lookahead: int = DEFAULT_LOOKAHEAD
     expert_gains: str = DEFAULT_GAINS
+    expert_method: str = "newton"
+    expert_damping: float | None = None
     env_kwargs: Any = None
     safety_weight: float = 0.0
     safety_loss: str = "scale"
@@ -144,6 +160,10 @@ class ImitationConfig:
                     entry[key] = float(entry[key])  # YAML reads 1e-2 as a string
                 except (TypeError, ValueError):
                     raise ValueError(f"{key} must be a number >= 0, got {entry[key]!r}") from None
+        # None keeps Newton's defaults.
+        damping = uniform_damping(entry.get("expert_damping"), "expert_damping", entry.get("expert_method", "newton"))
+        if damping is not None:
+            entry["expert_damping"] = damping.max_damping
         if algo == "bc":
             entry.setdefault("demo_timesteps", entry.get("n_timesteps"))
             entry.setdefault("round_timesteps", 0)
@@ -156,6 +176,8 @@ class ImitationConfig:
         check_positive_int("epochs", config.epochs)
         check_positive_int("batch_size", config.batch_size)
         check_positive_int("expert_lookahead", config.expert_lookahead, minimum=0)
+        if config.expert_method not in LABELLING_METHODS:
+            raise ValueError(f"expert_method must be one of {', '.join(LABELLING_METHODS)}, got {config.expert_method!r}")
         if not config.safety_weight >= 0.0:
             raise ValueError(f"safety_weight must be >= 0, got {config.safety_weight}")
         if not config.safety_distance >= 0.0:
@@ -475,7 +497,14 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
     write_agent_card(out, "ppo", spec.env_id, None, env_kwargs)
     env = make_training_env(spec.env_id, env_kwargs, None, False)
     eval_env = make_training_env(spec.env_id, env_kwargs, None, False)
-    labeller = ControllerPolicy(env, "newton", lookahead=config.expert_lookahead, gains=config.expert_gains, replan=False)
+    labeller = ControllerPolicy(
+        env,
+        config.expert_method,
+        lookahead=config.expert_lookahead,
+        gains=config.expert_gains,
+        replan=False,
+        damping=uniform_damping(config.expert_damping),
+    )
     seeds = _training_seeds(spec.seed)
     torch.manual_seed(spec.seed)
     if state_path.is_file():

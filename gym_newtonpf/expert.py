@@ -58,6 +58,7 @@ exactly.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -73,7 +74,7 @@ from controllers.field import PotentialField
 from controllers.gradient import GradientController
 from controllers.lookahead import Route, choose_route
 from controllers.momentum import MomentumController
-from controllers.newton import NewtonController
+from controllers.newton import DampingParams, NewtonController
 from controllers.potentials.params import PotentialParams, RepulsionParams
 
 #: The expert's named gains. ``"margin"``: obstacle repulsion :math:`k_{rep} = 10^{-3}`,
@@ -96,7 +97,7 @@ def expert_potential_params(gains: str | PotentialParams, env_params: PotentialP
     Args:
         gains: A name in :data:`EXPERT_GAINS`, or the parameters themselves.
         env_params: The env's (``env.potential_params``); ``"margin"`` keeps its
-            attraction and forbidden zone :math:`\rho_0` and sets the obstacle repulsion.
+            attraction and forbidden zone :math:`\\rho_0` and sets the obstacle repulsion.
     """
     if isinstance(gains, PotentialParams):
         return gains
@@ -139,13 +140,51 @@ DEFAULT_HORIZON = 300
 REPLAN_TOLERANCE = 1e-3
 
 
-def make_expert_controller(method: str, field: PotentialField, step_size: float | None = None) -> Controller:
-    """The controller ``method`` (``"newton"``, ``"gradient"`` or ``"momentum"``) on ``field``."""
+def uniform_damping(damping: Any, name: str = "damping", method: str = "newton") -> DampingParams | None:
+    """Newton's damping with :math:`\\bar\\lambda_{max} = \\bar\\epsilon` = ``damping`` [m^2]; ``None`` keeps its defaults.
+
+    The one number the imitation configs and the studies take for the expert's damping; ``name`` is what the error
+    calls it, and ``method`` the controller it is for.
+
+    Raises:
+        ValueError: If ``damping`` is not a finite number > 0 (a bool is not one), or is given for another method
+            than ``"newton"``; the message names it.
+    """
+    if damping is None:
+        return None
+    if method != "newton":
+        raise ValueError(f"{name} applies to the newton method only, got it for {method!r}")
+    try:
+        value = float(damping)
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(damping, bool) or not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0 [m^2], got {damping!r}")
+    return DampingParams(value, value)
+
+
+def make_expert_controller(
+    method: str, field: PotentialField, step_size: float | None = None, damping: DampingParams | None = None
+) -> Controller:
+    """The controller ``method`` on ``field``.
+
+    Args:
+        method: ``"newton"``, ``"gradient"`` or ``"momentum"``.
+        field: The scene and potential.
+        step_size: :math:`\\alpha` > 0; :data:`EXPERT_STEP_SIZES` by default.
+        damping: Newton's :class:`~controllers.newton.DampingParams` (its defaults if ``None``). The first-order
+            methods have none, and refuse it.
+
+    Raises:
+        ValueError: For an unknown method, or a damping given to another method than Newton's.
+    """
     if method not in EXPERT_STEP_SIZES:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if damping is not None and method != "newton":
+        raise ValueError(f"damping applies to the newton method only, got it for {method!r}")
     alpha = EXPERT_STEP_SIZES[method] if step_size is None else step_size
     if method == "newton":
-        return NewtonController(field, alpha)
+        return NewtonController(field, alpha, damping=damping)
     if method == "gradient":
         return GradientController(field, alpha)
     return MomentumController(field, alpha, momentum=0.9)
@@ -168,12 +207,16 @@ class ControllerPolicy:
             env's registered ``max_episode_steps`` (:data:`DEFAULT_HORIZON` if none).
         gains: The expert's gains and radii on the env's scene: ``"margin"`` (the
             default), ``"paper"`` (the env's own) or a ``PotentialParams``
-            (:func:`expert_potential_params`). Its :math:`\rho_0` is where the
+            (:func:`expert_potential_params`). Its :math:`\\rho_0` is where the
             expert and its damper believe the forbidden zones begin.
         replan: Plan again when the arm leaves the predicted path (the default).
             ``False`` keeps each episode's first plan whatever the arm does: the
             expert then labels the states another policy drives it to with the
             route it chose at the start (:mod:`agents.imitation`).
+        damping: Newton's damping (:class:`~controllers.newton.DampingParams`; its
+            defaults if ``None``). A larger :math:`\\bar\\lambda_{max}` turns the step
+            towards the gradient's, more smoothly with the state and more slowly
+            to the goal (README, imitation). Newton only.
 
     """
 
@@ -188,9 +231,15 @@ class ControllerPolicy:
         horizon: int | None = None,
         gains: str | PotentialParams = DEFAULT_GAINS,
         replan: bool = True,
+        damping: DampingParams | None = None,
     ) -> None:
         if method not in EXPERT_STEP_SIZES:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if damping is not None and not isinstance(damping, DampingParams):
+            raise ValueError(f"damping must be DampingParams or None, got {damping!r}")
+        if damping is not None and method != "newton":
+            raise ValueError(f"damping applies to the newton method only, got it for {method!r}")
+        self.damping = damping
         self.env = env
         self.method = method
         self.step_size = step_size
@@ -220,7 +269,7 @@ class ControllerPolicy:
 
     def make_controller(self, field: PotentialField) -> BoundedController:
         """The controller as it acts on ``field``: the method, bounded to one tick and damped."""
-        inner = make_expert_controller(self.method, field, self.step_size)
+        inner = make_expert_controller(self.method, field, self.step_size, self.damping)
         return BoundedController(inner, self.max_joint_step, DAMPER_FRACTION, OBSERVED_ANGLE_ERROR)
 
     def expert_field(self, field: PotentialField) -> PotentialField:

@@ -26,6 +26,16 @@ keeps a wider berth survives a larger error::
         --repulsion 1e-3 0.1 --repulsion 1e-2 0.15 --repulsion 3e-2 0.2 --repulsion 1e-1 0.3 \
         --json results/expert_noise_gains.json --plot docs/images/expert_noise_gains.png
 
+``--method gradient`` drives with reactive gradient descent (margin gains) instead of Newton's method, and
+``--damping L`` gives Newton's method the damping :math:`\bar\lambda_{max} = \bar\epsilon = L` [m^2] (its
+default: 1), which turns its step towards the gradient's: the experts of ``studies/imitation_fit.py`` with the same
+options and of DAgger with ``expert_method`` and ``expert_damping``::
+
+    .venv/bin/python studies/expert_noise.py --method gradient --episodes 200 --sigmas 0 0.1 0.15 0.2 \
+        --json results/expert_noise_gradient.json
+    .venv/bin/python studies/expert_noise.py --damping 10 --episodes 200 --sigmas 0 0.1 0.15 0.2 \
+        --json results/expert_noise_damping10.json
+
 A study, not a test: it reads no test scene, and its figures depend on the
 episode count. 200 episodes per sigma on medium took about 8 s per sigma on the
 2-core CI machine, after a first minute of compilation.
@@ -44,10 +54,11 @@ import numpy as np
 
 import gym_newtonpf  # noqa: F401  (registers the envs)
 from agents.evaluation import run_episode
+from agents.imitation import LABELLING_METHODS
 from agents.seeds import VALIDATION_SEED
 from agents.statistics import wilson_interval
 from controllers.potentials.params import PotentialParams, RepulsionParams
-from gym_newtonpf.expert import ControllerPolicy, expert_potential_params
+from gym_newtonpf.expert import ControllerPolicy, expert_potential_params, uniform_damping
 
 DEFAULT_SIGMAS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4)
 
@@ -91,7 +102,13 @@ def expert_gains(env: Any, repulsion: tuple[float, float] | None) -> PotentialPa
 
 
 def noisy_episodes(
-    env_id: str, sigma: float, episodes: int, first_seed: int, repulsion: tuple[float, float] | None = None
+    env_id: str,
+    sigma: float,
+    episodes: int,
+    first_seed: int,
+    repulsion: tuple[float, float] | None = None,
+    method: str = "newton",
+    damping: float | None = None,
 ) -> dict[str, Any]:
     """The expert's figures over ``episodes`` scenes with action noise ``sigma`` (noise seeded by scene and sigma).
 
@@ -101,10 +118,12 @@ def noisy_episodes(
         episodes: Scenes, seeded from ``first_seed`` on.
         first_seed: The first scene's seed.
         repulsion: The expert's obstacle ``(gain, rho1)`` [-, m]; ``None`` for its margin gains.
+        method: The reactive controller, ``"newton"`` or ``"gradient"``.
+        damping: Newton's :math:`\\bar\\lambda_{max} = \\bar\\epsilon` [m^2]; ``None`` for its default.
     """
     env = gym.make(env_id)
     gains = expert_gains(env, repulsion)
-    policy = NoisyExpert(ControllerPolicy(env, "newton", lookahead=0, gains=gains), sigma)
+    policy = NoisyExpert(ControllerPolicy(env, method, lookahead=0, gains=gains, damping=uniform_damping(damping)), sigma)
     records = []
     for seed in range(first_seed, first_seed + episodes):
         policy.seed_episode(seed)
@@ -113,6 +132,8 @@ def noisy_episodes(
     successes, collisions = sum(r.success for r in records), sum(r.collision for r in records)
     clearances = [r.min_clearance for r in records]
     return {
+        "method": method,
+        "damping": damping,
         "sigma": sigma,
         "repulsion_gain": gains.obstacles.gain,
         "rho1": gains.obstacles.rho1,
@@ -158,7 +179,10 @@ def plot(rows: list[dict[str, Any]], marks: list[float], env_id: str, path: Path
     axes.set_xlabel("sigma of the Gaussian noise on every joint's action (action units)")
     axes.set_ylabel("% of episodes")
     gains = f", k = {rows[0]['repulsion_gain']:g}, rho1 = {rows[0]['rho1']:g} m" if name_gains else ""
-    axes.set_title(f"Reactive expert under action noise{gains}\n{env_id}, {rows[0]['episodes']} validation scenes", fontsize=9)
+    expert = "Reactive expert" if rows[0]["method"] == "newton" else f"Reactive {rows[0]['method']} expert"
+    if rows[0]["damping"] is not None:
+        expert += f" (damping {rows[0]['damping']:g} m^2)"
+    axes.set_title(f"{expert} under action noise{gains}\n{env_id}, {rows[0]['episodes']} validation scenes", fontsize=9)
     axes.set_ylim(0, 100)
     axes.legend(loc="lower left", bbox_to_anchor=(0.0, 0.12))
     figure.tight_layout()
@@ -210,6 +234,8 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write the figures here")
     parser.add_argument("--plot", type=Path, help="write a PNG of the figures here")
     parser.add_argument("--mark", type=float, action="append", default=[], help="an error to mark on the plot")
+    parser.add_argument("--method", choices=LABELLING_METHODS, default="newton", help="the reactive expert (default newton)")
+    parser.add_argument("--damping", type=float, help="Newton's max damping and its threshold [m^2] (default 1)")
     parser.add_argument(
         "--repulsion",
         type=float,
@@ -221,6 +247,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    try:
+        uniform_damping(args.damping, "--damping", args.method)
+    except ValueError as error:
+        parser.error(str(error))
     if any(not 0.0 <= sigma <= 2.0 for sigma in args.sigmas):
         parser.error(f"every sigma must lie in [0, 2] (the action range is [-1, 1]), got {args.sigmas}")
     repulsions = list(dict.fromkeys((gain, rho1) for gain, rho1 in args.repulsion or []))
@@ -238,7 +268,7 @@ def main() -> None:
     settings: list[tuple[float, float] | None] = list(repulsions) or [None]
     rows = []
     for repulsion, sigma in ((r, sigma) for r in settings for sigma in sorted(args.sigmas)):
-        row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED, repulsion)
+        row = noisy_episodes(args.env, sigma, args.episodes, VALIDATION_SEED, repulsion, args.method, args.damping)
         rows.append(row)
         print(
             f"k {row['repulsion_gain']:g}, rho1 {row['rho1']:g} m, sigma {sigma:.2f}: "
@@ -248,7 +278,9 @@ def main() -> None:
         )
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        expert = "newton, reactive, " + ("margin gains" if args.repulsion is None else "obstacle repulsion per row")
+        expert = f"{args.method}, reactive, " + ("margin gains" if args.repulsion is None else "obstacle repulsion per row")
+        if args.damping is not None:
+            expert += f", damping {args.damping:g} m^2"
         args.json.write_text(json.dumps({"env": args.env, "expert": expert, "rows": rows}, indent=2))
     if args.plot is not None and len(settings) > 1:
         plot_gains(rows, args.env, args.plot)

@@ -33,6 +33,13 @@ also reports how the members' disagreement on a held-out pair (the RMS of their 
 the mean's error there (Spearman's rho), which decides whether a learner could tell its own large errors apart::
 
     .venv/bin/python studies/imitation_fit.py --ensemble 5 --data results/pairs.npz --json results/ensemble.json
+
+``--method gradient`` has reactive gradient descent (margin gains) drive and label instead of Newton's method, and
+``--damping L`` gives Newton's method the damping :math:`\\bar\\lambda_{max} = \\bar\\epsilon = L` [m^2] (its default: 1),
+with everything else the same: is a step that turns less sharply with the state easier to fit? ::
+
+    .venv/bin/python studies/imitation_fit.py --method gradient --nets 256x3 --epochs 10 --json results/fit_gradient.json
+    .venv/bin/python studies/imitation_fit.py --damping 10 --nets 256x3 --epochs 10 --json results/fit_damping10.json
 """
 
 from __future__ import annotations
@@ -47,8 +54,9 @@ import gymnasium as gym
 import numpy as np
 
 import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.imitation import LABELLING_METHODS
 from agents.seeds import TRAINING_SEEDS
-from gym_newtonpf.expert import ControllerPolicy
+from gym_newtonpf.expert import ControllerPolicy, uniform_damping
 
 BASE_KEYS = ("observation", "achieved_goal", "desired_goal")
 VARIANTS = {
@@ -63,10 +71,15 @@ LEARNER_NET = (256, 256, 256)
 OBSTACLE_SLOTS = 16
 
 
-def collect(pairs: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-    """``(observations by key, labels (N, 15), episode ids (N,))`` of noisy expert episodes."""
+def collect(
+    pairs: int, seed: int, method: str = "newton", damping: float | None = None
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """``(observations by key, labels (N, 15), episode ids (N,))`` of noisy episodes of the reactive ``method``.
+
+    ``damping`` sets Newton's :math:`\\bar\\lambda_{max} = \\bar\\epsilon` [m^2] (``None``: its default).
+    """
     env = gym.make("NewtonPF/PlanarReach-v1", gap_rows=True, obstacle_slots=OBSTACLE_SLOTS)
-    expert = ControllerPolicy(env, "newton", lookahead=0)
+    expert = ControllerPolicy(env, method, lookahead=0, damping=uniform_damping(damping))
     rng = np.random.default_rng(seed)
     scene_seeds = rng.integers(*TRAINING_SEEDS, size=pairs)  # far more than needed: every episode is >= 1 step
     observations: dict[str, list[np.ndarray]] = {}
@@ -221,6 +234,11 @@ def fit_line(name: str, figures: dict[str, Any]) -> str:
     return f"{name:>14}: train {train:.3f}, held out {heldout:.3f} (best {best:.3f})"
 
 
+def damping_flag(damping: float | None) -> str:
+    """The ``--damping`` option that gives ``damping`` (none for Newton's default), for a message."""
+    return "" if damping is None else f" --damping {damping:g}"
+
+
 def network_widths(text: str) -> tuple[int, ...]:
     """``"512x3"`` -> ``(512, 512, 512)``: hidden layers of one width (an ``argparse`` type).
 
@@ -242,6 +260,13 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=40, help="passes over the training pairs per variant")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", type=Path, help="write the figures here")
+    parser.add_argument(
+        "--method",
+        choices=LABELLING_METHODS,
+        default="newton",
+        help="the reactive expert that drives and labels (default newton; gradient: gradient descent, margin gains)",
+    )
+    parser.add_argument("--damping", type=float, help="Newton's max damping and its threshold [m^2] (default 1)")
     study = parser.add_mutually_exclusive_group()
     study.add_argument("--curve", action="store_true", help="the learning curve of the gap_rows variant instead")
     study.add_argument(
@@ -260,35 +285,58 @@ def main() -> None:
     parser.add_argument(
         "--data",
         type=Path,
-        help="an .npz of the pairs: read if it exists (collected with the same --pairs and --seed), else collected and written",
+        help=(
+            "an .npz of the pairs: read if it exists (collected with the same --pairs, --seed, --method and --damping), "
+            "else collected and written"
+        ),
     )
     args = parser.parse_args()
     if args.pairs < 100 or args.epochs < 1:
         parser.error(f"--pairs must be >= 100 and --epochs >= 1, got {args.pairs} and {args.epochs}")
+    try:
+        uniform_damping(args.damping, "--damping", args.method)
+    except ValueError as error:
+        parser.error(str(error))
     if args.ensemble is not None and not 2 <= args.ensemble <= 32:
         parser.error(f"--ensemble must lie in [2, 32], got {args.ensemble}")
     if args.data is not None and args.data.exists():
         with np.load(args.data) as stored:
             # A file from another collection would give figures that the command line does not describe.
             made = [int(v) for v in stored["collection"]] if "collection" in stored.files else None
-            if made != [args.pairs, args.seed]:
-                written = "an older version of this study" if made is None else f"--pairs {made[0]} --seed {made[1]}"
-                parser.error(f"{args.data} was collected by {written}, not --pairs {args.pairs} --seed {args.seed}")
+            # Files written before --method and --damping existed hold default Newton's labels.
+            method = str(stored["method"]) if "method" in stored.files else "newton"
+            damping = float(stored["damping"]) if "damping" in stored.files else np.nan
+            stored_damping = None if np.isnan(damping) else damping
+            asked = f"--pairs {args.pairs} --seed {args.seed} --method {args.method}{damping_flag(args.damping)}"
+            if made != [args.pairs, args.seed] or method != args.method or stored_damping != args.damping:
+                written = "an older version of this study"
+                if made is not None:
+                    written = f"--pairs {made[0]} --seed {made[1]} --method {method}{damping_flag(stored_damping)}"
+                parser.error(f"{args.data} was collected by {written}, not {asked}")
             observations = {key[len("obs_") :]: stored[key] for key in stored.files if key.startswith("obs_")}
             labels, episodes = stored["actions"], stored["episode_ids"]
-        print(f"read {len(labels)} pairs from {args.data} (--pairs {args.pairs} --seed {args.seed})")
+        print(f"read {len(labels)} pairs from {args.data} ({asked})")
     else:
-        observations, labels, episodes = collect(args.pairs, args.seed)
+        observations, labels, episodes = collect(args.pairs, args.seed, args.method, args.damping)
         if args.data is not None:
             args.data.parent.mkdir(parents=True, exist_ok=True)
             arrays = {"actions": labels, "episode_ids": episodes, **{f"obs_{k}": v for k, v in observations.items()}}
             arrays["collection"] = np.array([args.pairs, args.seed])
+            arrays["method"] = np.array(args.method)
+            arrays["damping"] = np.array(np.nan if args.damping is None else args.damping)
             np.savez(args.data, **arrays)  # type: ignore[arg-type]  # numpy types allow_pickle among the kwargs
     rng = np.random.default_rng(0)
     unique = np.unique(episodes)
     held = np.isin(episodes, rng.choice(unique, max(1, len(unique) // 10), replace=False))
     constant = float(np.sqrt(((labels[held] - labels[~held].mean(0)) ** 2).mean()))
-    result: dict[str, Any] = {"pairs": len(labels), "episodes": len(unique), "constant_rms": constant, "variants": {}}
+    result: dict[str, Any] = {
+        "method": args.method,
+        "damping": args.damping,
+        "pairs": len(labels),
+        "episodes": len(unique),
+        "constant_rms": constant,
+        "variants": {},
+    }
     print(f"{len(labels)} pairs from {len(unique)} episodes; the best constant action's held-out RMS: {constant:.3f}")
 
     def stacked(keys: tuple[str, ...]) -> np.ndarray:

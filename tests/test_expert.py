@@ -14,6 +14,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from agents.cli import main
 from agents.evaluation import evaluate, oscillation_index, parse_env_kwargs
+from controllers.newton import DampingParams
 from gym_newtonpf import ReachEnv
 from gym_newtonpf.expert import OBSERVED_ANGLE_ERROR, ControllerPolicy
 from gym_newtonpf.recording import record_episode, write_video
@@ -166,6 +167,35 @@ def test_bad_method_raises() -> None:
     env = gym.make("NewtonPF/PlanarReachTest2-v1")
     with pytest.raises(ValueError, match="method must be one of"):
         ControllerPolicy(env, "rrt")
+    with pytest.raises(ValueError, match=r"damping must be DampingParams or None, got 10\.0"):
+        ControllerPolicy(env, "newton", damping=10.0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="damping applies to the newton method only, got it for 'gradient'"):
+        ControllerPolicy(env, "gradient", damping=DampingParams())
+    env.close()
+
+
+def test_heavier_damping_turns_the_experts_step_towards_the_gradients() -> None:
+    env = gym.make("NewtonPF/PlanarReach-v1")
+    observation, _ = env.reset(seed=3)
+
+    def direction(method: str, damping: DampingParams | None = None) -> np.ndarray:
+        action = ControllerPolicy(env, method, lookahead=0, damping=damping).predict(observation)[0].astype(np.float64)
+        return action / np.linalg.norm(action)
+
+    gradient = direction("gradient")
+    # The limit holds wherever no joint of the gradient's step is clipped alone: the bound scales the whole step.
+    cosines = [float(direction("newton", DampingParams(value, value)) @ gradient) for value in (1.0, 10.0, 1e4)]
+    assert cosines[0] < cosines[1] < cosines[2] and cosines[2] > 0.999, cosines
+    # The lookahead plans its route with the same damped controller (its compiled routes read the damping too).
+    paths = []
+    for damping in (None, DampingParams(10.0, 10.0)):
+        policy = ControllerPolicy(env, "newton", lookahead=1, damping=damping)
+        policy.predict(observation)
+        route = policy.routes[0]
+        assert route is not None
+        paths.append(route.prediction.path)
+    ticks = min(len(paths[0]), len(paths[1]), 50)
+    assert not np.allclose(paths[0][:ticks], paths[1][:ticks])
     env.close()
 
 

@@ -19,6 +19,7 @@ from agents.imitation import (
     Dataset,
     ImitationConfig,
     ImitationSpec,
+    _training_seeds,
     collect,
     on_policy_rmse,
     train_imitation,
@@ -27,6 +28,7 @@ from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
 from agents.training import make_training_env
 from conftest import kill_when_checkpointed
+from controllers.newton import DampingParams
 from gym_newtonpf.expert import DAMPER_FRACTION, ControllerPolicy
 
 ENV_ID = "NewtonPF/PlanarReachEasy-v1"
@@ -86,6 +88,32 @@ def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_loss": "cube"}, "bc")
     with pytest.raises(ValueError, match="algo must be one of"):
         ImitationSpec("gail", ENV_ID, 0, tmp_path)
+    with pytest.raises(ValueError, match=r"expert_method must be one of newton, gradient, got 'momentum'"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_method": "momentum"}, "bc")
+    for bad in (0, "heavy", float("inf"), True):
+        with pytest.raises(ValueError, match=rf"expert_damping must be a finite number > 0 \[m\^2\], got {bad!r}"):
+            ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_damping": bad}, "bc")
+    with pytest.raises(ValueError, match=r"expert_damping applies to the newton method only, got it for 'gradient'"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_damping": 10, "expert_method": "gradient"}, "bc")
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_damping": "1e1"}, "bc").expert_damping == 10.0
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_damping": None}, "bc").expert_damping is None
+
+
+@pytest.mark.parametrize("expert", [{"expert_method": "gradient"}, {"expert_damping": 10.0}])
+def test_the_configured_expert_labels(tmp_path: Path, expert: dict[str, object]) -> None:
+    config = write_config(tmp_path, "bc", n_timesteps=60, epochs=1, **expert)
+    train_imitation(ImitationSpec("bc", ENV_ID, 0, tmp_path / "run", config=config, eval_episodes=1), progress=False)
+    dataset = Dataset.load(tmp_path / "run" / "checkpoint" / "dataset.npz", 1)
+    observations, labels = dataset.arrays()
+    env = make_training_env(ENV_ID, {}, None, False)
+    env.reset(seed=next(_training_seeds(0)))  # the run's first scene: its first label is at that scene's start
+    first = {key: value[0] for key, value in observations.items()}
+    damping = DampingParams(10.0, 10.0) if "expert_damping" in expert else None
+    configured = ControllerPolicy(env, str(expert.get("expert_method", "newton")), lookahead=0, damping=damping)
+    np.testing.assert_array_equal(labels[0], configured.predict(first)[0])
+    default = ControllerPolicy(env, "newton", lookahead=0).predict(first)[0]
+    assert np.abs(default - labels[0]).max() > 0.01  # the default expert would have labelled it otherwise
+    env.close()
 
 
 def test_the_damper_loss_spares_the_experts_actions_and_charges_gap_closing_ones() -> None:
