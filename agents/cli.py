@@ -71,6 +71,7 @@ def _eval(args: argparse.Namespace) -> int:
                 gains=args.gains,
                 agent=agent,
                 safety_filter=args.safety_filter,
+                damping=None if agent is not None else args.damping,
             )
         )
         if summaries[-1].get("interrupted"):
@@ -271,6 +272,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=EXPERT_GAINS,
         default=DEFAULT_GAINS,
         help=f"the controllers' potential gains: margin keeps a 2 cm p10 clearance, paper skims (default: {DEFAULT_GAINS})",
+    )
+    evaluation.add_argument(
+        "--damping",
+        type=float,
+        metavar="L",
+        help="Newton's damping [m^2] (both DampingParams fields; default: its own, 1): a larger one turns its step "
+        "towards the gradient's; newton only",
     )
     evaluation.add_argument(
         "--safety-filter",

@@ -56,8 +56,9 @@ import gym_newtonpf  # (registers the ids)
 from agents.statistics import wilson_interval
 from agents.zoo_config import WrapperSpec, apply_wrappers
 from controllers._validation import check_positive_int
+from controllers.newton import DampingParams
 from controllers.potentials.params import PotentialParams
-from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy
+from gym_newtonpf.expert import DEFAULT_GAINS, DEFAULT_LOOKAHEAD, METHODS, ControllerPolicy, uniform_damping
 from gym_newtonpf.reach_env import ReachEnv
 from gym_newtonpf.recording import record_episode
 from gym_newtonpf.safety_filter import SAFETY_FILTER_MODES, SECURITY_DISTANCE, SafetyFilter
@@ -100,14 +101,20 @@ class RandomPolicy:
 
 
 def make_policy(
-    name: str, env: Any, seed: int, lookahead: int = DEFAULT_LOOKAHEAD, gains: str | PotentialParams = DEFAULT_GAINS
+    name: str,
+    env: Any,
+    seed: int,
+    lookahead: int = DEFAULT_LOOKAHEAD,
+    gains: str | PotentialParams = DEFAULT_GAINS,
+    damping: DampingParams | None = None,
 ) -> Any:
     """The policy called ``name`` (one of :data:`CONTROLLERS`) acting in ``env``.
 
-    ``lookahead`` and ``gains`` (:class:`~gym_newtonpf.expert.ControllerPolicy`'s) apply to the controllers.
+    ``lookahead``, ``gains`` and ``damping`` (:class:`~gym_newtonpf.expert.ControllerPolicy`'s) apply to the
+    controllers.
     """
     if name in METHODS:
-        return ControllerPolicy(env, name, lookahead=lookahead, seed=seed, gains=gains)
+        return ControllerPolicy(env, name, lookahead=lookahead, seed=seed, gains=gains, damping=damping)
     if name == "zero":
         return ZeroPolicy(env)
     if name == "random":
@@ -265,6 +272,7 @@ def evaluate(
     gains: str | PotentialParams = DEFAULT_GAINS,
     agent: str | None = None,
     safety_filter: bool | str = False,
+    damping: float | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``controller`` on ``episodes`` episodes of ``env_id``, episode ``i`` seeded ``seed + i``.
 
@@ -273,7 +281,9 @@ def evaluate(
     Ctrl-C, it returns the summary of the finished episodes, marked ``"interrupted"``.
     ``lookahead`` and ``gains`` are passed to the controllers
     (:class:`~gym_newtonpf.expert.ControllerPolicy`); the summary records them
-    (``"gains"`` is the name, or ``"custom"``). With ``safety_filter``, every action
+    (``"gains"`` is the name, or ``"custom"``). ``damping`` [m^2] gives Newton's method the damping
+    :math:`\\bar\\lambda_{max} = \\bar\\epsilon` (:func:`~gym_newtonpf.expert.uniform_damping`; ``None``, the default,
+    keeps its own), recorded as ``"damping"``. With ``safety_filter``, every action
     passes :class:`~gym_newtonpf.safety_filter.SafetyFilter` first (``"project"``: the projecting filter);
     the summary's ``"safety_filter"`` says which (:func:`safety_filter_setting`). With ``controller="agent"``,
     ``agent`` names a trained SB3 model (``PATH`` or ``ALGO:PATH``,
@@ -288,6 +298,7 @@ def evaluate(
         raise ValueError(f"controller must be one of {CONTROLLERS} or 'agent', got {controller!r}")
     if (controller == "agent") != (agent is not None):
         raise ValueError(f"agent (a model to load) goes with controller='agent' and only then, got {controller!r} and {agent!r}")
+    damping_params = uniform_damping(damping, "damping", controller)
     safety_filter = safety_filter_setting(safety_filter)
     kwargs = dict(env_kwargs or {})
     extra: dict[str, Any] = {
@@ -319,9 +330,10 @@ def evaluate(
             raise
         controller = f"agent:{agent}"
     else:
-        policy = make_policy(controller, env, seed, lookahead, gains)
+        policy = make_policy(controller, env, seed, lookahead, gains, damping_params)
         if isinstance(policy, ControllerPolicy):
             extra["gains"] = policy.gains if isinstance(policy.gains, str) else "custom"
+            extra["damping"] = None if damping_params is None else damping_params.max_damping
     reported_lookahead = lookahead if controller in METHODS else None
     records: list[EpisodeRecord] = []
     interrupted = False
@@ -346,7 +358,7 @@ def evaluate(
             name = env_id.replace("/", "_")
             record_episode(
                 render_env,
-                make_policy(controller, render_env, seed, lookahead, gains),
+                make_policy(controller, render_env, seed, lookahead, gains, damping_params),
                 seed,
                 gif_dir / f"{name}_{controller}_seed{seed}.gif",
                 every=2,

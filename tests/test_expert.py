@@ -226,6 +226,22 @@ def test_evaluate_summary_has_the_documented_form_and_is_repeatable(tmp_path: Pa
     assert strip(first) == strip(second)  # only the timings differ between runs
 
 
+def test_eval_gives_newton_the_damping_it_is_asked_for(tmp_path: Path) -> None:
+    out = tmp_path / "damped.json"
+    code = main(["eval", "--env", "NewtonPF/PlanarReachEasy-v1", "--controller", "newton", "--lookahead", "0",
+                 "--damping", "10", "--episodes", "1", "--seed", "11", "--json", str(out), "--quiet"])  # fmt: skip
+    assert code == 0
+    damped = json.loads(out.read_text())
+    plain = evaluate("NewtonPF/PlanarReachEasy-v1", "newton", episodes=1, seed=11, progress=False, lookahead=0)
+    assert damped["damping"] == 10.0 and plain["damping"] is None
+    assert damped["per_episode"][0]["path_length"] != plain["per_episode"][0]["path_length"]
+    for controller in ("gradient", "zero"):
+        with pytest.raises(ValueError, match=f"damping applies to the newton method only, got it for '{controller}'"):
+            evaluate("NewtonPF/PlanarReachEasy-v1", controller, episodes=1, seed=11, progress=False, damping=10.0)
+    with pytest.raises(ValueError, match=r"damping must be a finite number > 0 \[m\^2\], got -1\.0"):
+        evaluate("NewtonPF/PlanarReachEasy-v1", "newton", episodes=1, seed=11, progress=False, damping=-1.0)
+
+
 def test_cli_eval_writes_a_comparison(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "eval.json"
     code = main(["eval", "--env", "NewtonPF/PlanarReachTest2-v1", "--controller", "newton", "zero", "--episodes", "1",
