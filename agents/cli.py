@@ -56,6 +56,13 @@ def _eval(args: argparse.Namespace) -> int:
     kwargs = parse_env_kwargs(args.env_kwargs)
     summaries = []
     controllers = args.controller if args.controller is not None else ([] if args.agent else ["newton"])
+    if args.damping is not None:
+        # Checked before the first episode, so that a bad pairing does not fail after a long first run.
+        from gym_newtonpf.expert import uniform_damping
+
+        uniform_damping(args.damping, "--damping")
+        if controllers != ["newton"]:
+            raise ValueError(f"--damping goes with --controller newton alone, got the controllers {controllers}")
     runs = [(controller, None) for controller in controllers] + [("agent", spec) for spec in args.agent]
     for controller, agent in runs:
         summaries.append(

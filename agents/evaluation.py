@@ -283,7 +283,8 @@ def evaluate(
     (:class:`~gym_newtonpf.expert.ControllerPolicy`); the summary records them
     (``"gains"`` is the name, or ``"custom"``). ``damping`` [m^2] gives Newton's method the damping
     :math:`\\bar\\lambda_{max} = \\bar\\epsilon` (:func:`~gym_newtonpf.expert.uniform_damping`; ``None``, the default,
-    keeps its own), recorded as ``"damping"``. With ``safety_filter``, every action
+    keeps its own), recorded in Newton's summary as ``"damping"`` (``None`` for its own). With ``safety_filter``,
+    every action
     passes :class:`~gym_newtonpf.safety_filter.SafetyFilter` first (``"project"``: the projecting filter);
     the summary's ``"safety_filter"`` says which (:func:`safety_filter_setting`). With ``controller="agent"``,
     ``agent`` names a trained SB3 model (``PATH`` or ``ALGO:PATH``,
@@ -333,7 +334,8 @@ def evaluate(
         policy = make_policy(controller, env, seed, lookahead, gains, damping_params)
         if isinstance(policy, ControllerPolicy):
             extra["gains"] = policy.gains if isinstance(policy.gains, str) else "custom"
-            extra["damping"] = None if damping_params is None else damping_params.max_damping
+            if controller == "newton":
+                extra["damping"] = None if damping_params is None else damping_params.max_damping
     reported_lookahead = lookahead if controller in METHODS else None
     records: list[EpisodeRecord] = []
     interrupted = False
@@ -355,7 +357,7 @@ def evaluate(
     if gif_dir is not None and agent is None:
         render_env = wrap_env(make_env(env_id, render_mode="rgb_array", **kwargs), None, safety_filter)
         try:
-            name = env_id.replace("/", "_")
+            name = env_id.replace("/", "_") + ("" if damping is None else f"_damping{damping:g}")
             record_episode(
                 render_env,
                 make_policy(controller, render_env, seed, lookahead, gains, damping_params),

@@ -44,6 +44,16 @@ from agents.statistics import bootstrap_interval, half_width, wilson_interval
         ),
         (["--env", "NewtonPF/PlanarReachTest1-v1", "--env-kwargs", "n_obstacles=3"], "n_obstacles applies to random scenes only"),
         (["--env", "NewtonPF/PlanarReach-v1", "--episodes", "many"], "argument --episodes: invalid int value: 'many'"),
+        (["--env", "NewtonPF/PlanarReach-v1", "--damping", "0"], r"--damping must be a finite number > 0 \[m\^2\], got 0\.0"),
+        # The pairing is checked before any episode runs, whatever the order of the controllers.
+        (
+            ["--env", "NewtonPF/PlanarReach-v1", "--controller", "newton", "gradient", "--damping", "10"],
+            r"--damping goes with --controller newton alone, got the controllers \['newton', 'gradient'\]",
+        ),
+        (
+            ["--env", "NewtonPF/PlanarReach-v1", "--agent", "pretrained:dagger-medium", "--damping", "10"],
+            r"--damping goes with --controller newton alone, got the controllers \[\]",
+        ),
         (
             ["--env", "NewtonPF/PlanarReach-v1", "--safety-filter", "slide"],
             r"argument --safety-filter: invalid choice: 'slide' \(choose from '?scale'?, '?project'?\)",
