@@ -16,7 +16,7 @@ computed at the measured configuration, with the security distance :math:`d_s`
 a learned policy may keep pushing towards an obstacle, and with :math:`d_s = 0`
 the damper only halves the gap each tick, so the arm reaches contact, which the
 environment counts as a collision (it did in 8 of 30 validation episodes of
-``pretrained:dagger-medium``). An action that closes no gap too fast
+the ``pretrained:dagger-medium`` shipped before 2026-12-24). An action that closes no gap too fast
 passes unchanged (:math:`s = 1`); any other is only shortened, never turned.
 As in the expert, :math:`s` is computed for the motion the arm will make: a
 joint that would pass its limit stops there, so its share is left out.

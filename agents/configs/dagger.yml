@@ -3,7 +3,9 @@
 # n_timesteps: env steps in all; the expert drives demo_timesteps of them, then the learner round_timesteps per round.
 # The reactive expert labels (its action is a function of the state alone, and cheap); the learner also sees the
 # damper's geometry (gap_rows) and pays the damper loss (safety_weight). Without those two, DAgger from lookahead
-# labels reached 24 % on the medium test scenes with 74 % collisions (README).
+# labels reached 24 % on the medium test scenes with 74 % collisions (README). The loss is the hinge form, which
+# grows with the push, at weight 100 and asking for the safety filter's 5 mm bound: at 500,000 steps 45.3 % with
+# 33.1 % collisions on those scenes, against 42.7 % and 43.5 % for the scale form at weight 10 (README, imitation).
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
   n_timesteps: !!float 5e5
@@ -15,7 +17,9 @@ NewtonPF/PlanarReach-v1: &planar
   policy_kwargs: "dict(features_extractor_class=StandardizedExtractor, net_arch=dict(pi=[256, 256, 256], vf=[256, 256]), log_std_init=-2.0)"
   expert_lookahead: 0
   expert_gains: margin
-  safety_weight: 10
+  safety_weight: 100
+  safety_loss: hinge
+  safety_distance: 0.005
   env_kwargs: {gap_rows: true}
 
 NewtonPF/PlanarReachEasy-v1: *planar
