@@ -62,7 +62,11 @@ def _eval(args: argparse.Namespace) -> int:
 
         uniform_damping(args.damping, "--damping")
         if controllers != ["newton"]:
-            raise ValueError(f"--damping goes with --controller newton alone, got the controllers {controllers}")
+            given = ", ".join(controllers) if controllers else "none (only --agent)"
+            raise ValueError(
+                "--damping applies to Newton's method only: give --controller newton and no other controller "
+                f"(agents beside it run undamped), got the controllers: {given}"
+            )
     runs = [(controller, None) for controller in controllers] + [("agent", spec) for spec in args.agent]
     for controller, agent in runs:
         summaries.append(

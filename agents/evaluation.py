@@ -283,11 +283,10 @@ def evaluate(
     (:class:`~gym_newtonpf.expert.ControllerPolicy`); the summary records them
     (``"gains"`` is the name, or ``"custom"``). ``damping`` [m^2] gives Newton's method the damping
     :math:`\\bar\\lambda_{max} = \\bar\\epsilon` (:func:`~gym_newtonpf.expert.uniform_damping`; ``None``, the default,
-    keeps its own), recorded in Newton's summary as ``"damping"`` (``None`` for its own). With ``safety_filter``,
-    every action
-    passes :class:`~gym_newtonpf.safety_filter.SafetyFilter` first (``"project"``: the projecting filter);
-    the summary's ``"safety_filter"`` says which (:func:`safety_filter_setting`). With ``controller="agent"``,
-    ``agent`` names a trained SB3 model (``PATH`` or ``ALGO:PATH``,
+    keeps its own), recorded in Newton's summary as ``"damping"`` (``None`` for its own). With
+    ``safety_filter``, every action passes :class:`~gym_newtonpf.safety_filter.SafetyFilter` first
+    (``"project"``: the projecting filter); the summary's ``"safety_filter"`` says which
+    (:func:`safety_filter_setting`). With ``controller="agent"``, ``agent`` names a trained SB3 model (``PATH`` or ``ALGO:PATH``,
     :func:`agents.loading.load_agent`), scored on the same seeds, metrics and JSON;
     its summary's ``controller`` is ``"agent:<spec>"``, with its ``algorithm``.
     """
@@ -357,7 +356,8 @@ def evaluate(
     if gif_dir is not None and agent is None:
         render_env = wrap_env(make_env(env_id, render_mode="rgb_array", **kwargs), None, safety_filter)
         try:
-            name = env_id.replace("/", "_") + ("" if damping is None else f"_damping{damping:g}")
+            suffix = "" if damping_params is None else f"_damping{damping_params.max_damping:g}"
+            name = env_id.replace("/", "_") + suffix
             record_episode(
                 render_env,
                 make_policy(controller, render_env, seed, lookahead, gains, damping_params),

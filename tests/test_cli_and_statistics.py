@@ -48,11 +48,11 @@ from agents.statistics import bootstrap_interval, half_width, wilson_interval
         # The pairing is checked before any episode runs, whatever the order of the controllers.
         (
             ["--env", "NewtonPF/PlanarReach-v1", "--controller", "newton", "gradient", "--damping", "10"],
-            r"--damping goes with --controller newton alone, got the controllers \['newton', 'gradient'\]",
+            r"--damping applies to Newton's method only: .* got the controllers: newton, gradient",
         ),
         (
             ["--env", "NewtonPF/PlanarReach-v1", "--agent", "pretrained:dagger-medium", "--damping", "10"],
-            r"--damping goes with --controller newton alone, got the controllers \[\]",
+            r"--damping applies to Newton's method only: .* got the controllers: none \(only --agent\)",
         ),
         (
             ["--env", "NewtonPF/PlanarReach-v1", "--safety-filter", "slide"],
