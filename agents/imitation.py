@@ -125,6 +125,10 @@ class ImitationConfig:
         safety_weight: :math:`w \ge 0` of the damper loss (module docstring); 0 fits the actions alone.
         safety_loss: The damper loss's form, ``"scale"`` (:math:`(1 - s_i)^2`) or ``"hinge"`` (module docstring).
         safety_distance: :math:`d_s \ge 0` [m] of the damper loss's bound.
+        max_grad_norm: Each gradient step's largest norm (> 0; ``torch.nn.utils.clip_grad_norm_``), or ``None``
+            to leave the steps unclipped. The hinge loss has heavy tails: a batch that holds a few large pushes
+            has a gradient a hundred times the median, and Adam turns such a spike into a step of about
+            :math:`3\,\alpha` in every weight at once.
     """
 
     n_timesteps: int
@@ -142,6 +146,7 @@ class ImitationConfig:
     safety_weight: float = 0.0
     safety_loss: str = "scale"
     safety_distance: float = 0.0
+    max_grad_norm: float | None = None
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
@@ -154,12 +159,15 @@ class ImitationConfig:
         for key in ("n_timesteps", "demo_timesteps", "round_timesteps"):
             if key in entry:
                 entry[key] = int(float(entry[key]))
-        for key in ("safety_weight", "safety_distance"):
-            if key in entry:
+        for key in ("safety_weight", "safety_distance", "max_grad_norm"):
+            if key in entry and not (key == "max_grad_norm" and entry[key] is None):
+                bound = "> 0 or null" if key == "max_grad_norm" else ">= 0"
+                if isinstance(entry[key], bool):
+                    raise ValueError(f"{key} must be a number {bound}, got {entry[key]!r}")
                 try:
                     entry[key] = float(entry[key])  # YAML reads 1e-2 as a string
                 except (TypeError, ValueError):
-                    raise ValueError(f"{key} must be a number >= 0, got {entry[key]!r}") from None
+                    raise ValueError(f"{key} must be a number {bound}, got {entry[key]!r}") from None
         # None keeps Newton's defaults.
         damping = uniform_damping(entry.get("expert_damping"), "expert_damping", entry.get("expert_method", "newton"))
         if damping is not None:
@@ -182,6 +190,8 @@ class ImitationConfig:
             raise ValueError(f"safety_weight must be >= 0, got {config.safety_weight}")
         if not config.safety_distance >= 0.0:
             raise ValueError(f"safety_distance must be >= 0, got {config.safety_distance}")
+        if config.max_grad_norm is not None and not 0.0 < config.max_grad_norm < float("inf"):
+            raise ValueError(f"max_grad_norm must be a finite number > 0 or null, got {config.max_grad_norm}")
         if config.safety_loss not in DAMPER_LOSS_FORMS:
             raise ValueError(f"safety_loss must be one of {', '.join(DAMPER_LOSS_FORMS)}, got {config.safety_loss!r}")
         if algo == "dagger":
@@ -322,8 +332,11 @@ def fit(
     batch_size: int,
     seed: int,
     damper: DamperLoss | None = None,
+    max_grad_norm: float | None = None,
 ) -> float:
     """``epochs`` passes of least squares of the policy's mean action on ``actions``, plus ``damper``'s loss if given.
+
+    Each step's gradient is scaled down to norm ``max_grad_norm`` where it is longer (``None``: never).
 
     Returns:
         The last epoch's mean loss.
@@ -349,6 +362,8 @@ def fit(
                 loss = loss + damper.weight * damper.penalty(mean, gaps_all[index], rows_all[index])
             optimizer.zero_grad()
             loss.backward()
+            if max_grad_norm is not None:
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
             optimizer.step()
             loss_sum, batches = loss_sum + loss.item(), batches + 1
     policy.set_training_mode(False)
@@ -377,18 +392,24 @@ class DamperLoss:
     form: str = "scale"
     security: float = 0.0
 
-    def penalty(self, mean: Any, gaps: Any, rows: Any) -> Any:
-        """Mean over the batch and the links of the loss's ``form`` for the ``(B, n)`` actions ``mean`` (torch)."""
+    def excess(self, mean: Any, gaps: Any, rows: Any) -> Any:
+        """``(B, n)`` each link's term of the loss's ``form`` before squaring, for the ``(B, n)`` actions ``mean`` (torch).
+
+        The hinge's is the closing beyond the bound in action units, the scale form's :math:`1 - s_i`; 0 within it.
+        """
         import torch
 
         action = torch.clamp(mean, -1.0, 1.0)  # SB3 clips the acted action to the box
         closing = torch.einsum("bij,bj->bi", rows, action) * self.max_joint_step
         allowed = self.fraction * torch.clamp(gaps - self.security, min=0.0)
         if self.form == "hinge":
-            push = torch.relu(closing - allowed) / self.max_joint_step
-            return (push * push).mean()
+            return torch.relu(closing - allowed) / self.max_joint_step
         # 1 - s = 1 - allowed / closing where the step closes faster than allowed, else 0.
-        excess = torch.relu(closing - allowed) / torch.clamp(closing, min=1e-12)
+        return torch.relu(closing - allowed) / torch.clamp(closing, min=1e-12)
+
+    def penalty(self, mean: Any, gaps: Any, rows: Any) -> Any:
+        """Mean over the batch and the links of the squared :meth:`excess` (torch)."""
+        excess = self.excess(mean, gaps, rows)
         return (excess * excess).mean()
 
 
@@ -577,7 +598,15 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
                     config.safety_distance,
                 )
             loss = fit(
-                model, optimizer, train_obs, train_actions, config.epochs, config.batch_size, spec.seed + state["rounds"], damper
+                model,
+                optimizer,
+                train_obs,
+                train_actions,
+                config.epochs,
+                config.batch_size,
+                spec.seed + state["rounds"],
+                damper,
+                config.max_grad_norm,
             )
             held_obs, held_actions = dataset.arrays(heldout)
             record = {

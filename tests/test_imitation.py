@@ -19,8 +19,10 @@ from agents.imitation import (
     Dataset,
     ImitationConfig,
     ImitationSpec,
+    _new_model,
     _training_seeds,
     collect,
+    fit,
     on_policy_rmse,
     train_imitation,
 )
@@ -86,6 +88,11 @@ def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_distance": -0.1}, "bc")
     with pytest.raises(ValueError, match=r"safety_loss must be one of scale, hinge, got 'cube'"):
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_loss": "cube"}, "bc")
+    for bad in (0, -1.0, float("inf"), "big", True):
+        with pytest.raises(ValueError, match=r"max_grad_norm must be a (finite )?number > 0 or null, got "):
+            ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "max_grad_norm": bad}, "bc")
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "max_grad_norm": None}, "bc").max_grad_norm is None
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "max_grad_norm": "1e0"}, "bc").max_grad_norm == 1.0
     with pytest.raises(ValueError, match="algo must be one of"):
         ImitationSpec("gail", ENV_ID, 0, tmp_path)
     with pytest.raises(ValueError, match=r"expert_method must be one of newton, gradient, got 'momentum'"):
@@ -141,6 +148,27 @@ def test_the_damper_loss_spares_the_experts_actions_and_charges_gap_closing_ones
     # A security distance charges what the plain bound lets through.
     strict = DamperLoss(extras["gaps"], extras["rows"], 1.0, DAMPER_FRACTION, env.unwrapped.max_joint_step, "hinge", 0.05)
     assert float(strict.penalty(0.5 * toward, gaps, rows)) > float(hinge.penalty(0.5 * toward, gaps, rows))
+    env.close()
+
+
+def test_max_grad_norm_bounds_every_step_of_the_fit() -> None:
+    import torch
+
+    env = make_training_env(ENV_ID, {}, None, False)
+    dataset = Dataset()
+    collect(env, ControllerPolicy(env, "newton", lookahead=0), None, itertools.count(VALIDATION_SEED), 64, dataset, 0)
+    observations, actions = dataset.arrays()
+    steps = {}
+    for bound in (None, 1e-3):
+        model = _new_model(env, ImitationConfig(10, 10, 0, 1, policy_kwargs=SMALL_NET), 0)
+        before = torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone()
+        # Plain SGD at rate 1 over one batch of all the pairs: the step taken is the (clipped) gradient itself.
+        optimizer = torch.optim.SGD(model.policy.parameters(), lr=1.0)
+        fit(model, optimizer, observations, -actions, 1, len(actions), 0, max_grad_norm=bound)
+        after = torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach()
+        steps[bound] = float(torch.linalg.vector_norm(after - before))
+    assert steps[None] > 1e-2  # the unclipped gradient is far longer than the bound ...
+    assert steps[1e-3] == pytest.approx(1e-3, rel=1e-3)  # ... so the clipped step has exactly the bound's length
     env.close()
 
 
