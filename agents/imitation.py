@@ -126,9 +126,9 @@ class ImitationConfig:
         safety_loss: The damper loss's form, ``"scale"`` (:math:`(1 - s_i)^2`) or ``"hinge"`` (module docstring).
         safety_distance: :math:`d_s \ge 0` [m] of the damper loss's bound.
         max_grad_norm: Each gradient step's largest norm (> 0; ``torch.nn.utils.clip_grad_norm_``), or ``None``
-            to leave the steps unclipped. The hinge loss has heavy tails: a batch that holds a few large pushes
-            has a gradient a hundred times the median, and Adam turns such a spike into a step of about
-            :math:`3\,\alpha` in every weight at once.
+            to leave the steps unclipped. The hinge loss has heavy tails: in a pass of ``dagger.yml``'s fit the
+            largest gradient is 50 to 250 times the median (``studies/fit_gradients.py``), and Adam turns such a
+            spike into a step of up to about :math:`3\,\alpha` in every weight at once.
     """
 
     n_timesteps: int
@@ -333,10 +333,12 @@ def fit(
     seed: int,
     damper: DamperLoss | None = None,
     max_grad_norm: float | None = None,
+    grad_norms: list[float] | None = None,
 ) -> float:
     """``epochs`` passes of least squares of the policy's mean action on ``actions``, plus ``damper``'s loss if given.
 
-    Each step's gradient is scaled down to norm ``max_grad_norm`` where it is longer (``None``: never).
+    Each step's gradient is scaled down to norm ``max_grad_norm`` where it is longer (``None``: never). A list given
+    as ``grad_norms`` gets each step's gradient norm before that (``studies/fit_gradients.py``).
 
     Returns:
         The last epoch's mean loss.
@@ -362,8 +364,12 @@ def fit(
                 loss = loss + damper.weight * damper.penalty(mean, gaps_all[index], rows_all[index])
             optimizer.zero_grad()
             loss.backward()
-            if max_grad_norm is not None:
-                torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+            if max_grad_norm is not None or grad_norms is not None:
+                # An infinite bound leaves the gradient as it is and still returns its norm.
+                bound = max_grad_norm if max_grad_norm is not None else float("inf")
+                norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), bound)
+                if grad_norms is not None:
+                    grad_norms.append(float(norm))
             optimizer.step()
             loss_sum, batches = loss_sum + loss.item(), batches + 1
     policy.set_training_mode(False)
@@ -411,6 +417,32 @@ class DamperLoss:
         """Mean over the batch and the links of the squared :meth:`excess` (torch)."""
         excess = self.excess(mean, gaps, rows)
         return (excess * excess).mean()
+
+
+def heldout_mask(dataset: Dataset, demo_episodes: int) -> NDArray[np.bool_]:
+    """``(N,)`` which pairs are held out: those of the first :data:`HELDOUT_SHARE` of the expert's ``demo_episodes``."""
+    return np.array(dataset.episode_ids) < max(1, round(HELDOUT_SHARE * demo_episodes))
+
+
+def make_damper_loss(
+    config: ImitationConfig, dataset: Dataset, mask: NDArray[np.bool_], max_joint_step: float
+) -> DamperLoss | None:
+    """The fit's damper loss over ``dataset``'s pairs ``mask`` (``None`` where ``config.safety_weight`` is 0).
+
+    ``max_joint_step`` is the env's action unit [rad].
+    """
+    if config.safety_weight <= 0.0:
+        return None
+    extras = dataset.extra_arrays(mask)
+    return DamperLoss(
+        extras["gaps"],
+        extras["rows"],
+        config.safety_weight,
+        DAMPER_FRACTION,
+        max_joint_step,
+        config.safety_loss,
+        config.safety_distance,
+    )
 
 
 def set_input_statistics(model: Any, observations: dict[str, NDArray[np.float32]]) -> None:
@@ -579,24 +611,12 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
                 dataset.save(checkpoint / "dataset.npz")
                 state["pairs"], state["wall_s"] = len(dataset), time.perf_counter() - clock
                 _write_json(state_path, state)
-            heldout_episodes = max(1, round(HELDOUT_SHARE * state["demo_episodes"]))
-            heldout = np.array(dataset.episode_ids) < heldout_episodes
+            heldout = heldout_mask(dataset, state["demo_episodes"])
             train_obs, train_actions = dataset.arrays(~heldout)
             if state["rounds"] == 0:
                 set_input_statistics(model, train_obs)
-            damper = None
-            if config.safety_weight > 0.0:
-                extras = dataset.extra_arrays(~heldout)
-                base: Any = env.unwrapped
-                damper = DamperLoss(
-                    extras["gaps"],
-                    extras["rows"],
-                    config.safety_weight,
-                    DAMPER_FRACTION,
-                    base.max_joint_step,
-                    config.safety_loss,
-                    config.safety_distance,
-                )
+            base: Any = env.unwrapped
+            damper = make_damper_loss(config, dataset, ~heldout, base.max_joint_step)
             loss = fit(
                 model,
                 optimizer,
