@@ -159,9 +159,10 @@ class ImitationConfig:
         for key in ("n_timesteps", "demo_timesteps", "round_timesteps"):
             if key in entry:
                 entry[key] = int(float(entry[key]))
-        for key in ("safety_weight", "safety_distance", "max_grad_norm"):
-            if key in entry and not (key == "max_grad_norm" and entry[key] is None):
-                bound = "> 0 or null" if key == "max_grad_norm" else ">= 0"
+        # The numeric keys, their valid ranges, and whether null is valid (max_grad_norm's: unclipped).
+        numeric = (("safety_weight", ">= 0", False), ("safety_distance", ">= 0", False), ("max_grad_norm", "> 0 or null", True))
+        for key, bound, nullable in numeric:
+            if key in entry and not (nullable and entry[key] is None):
                 if isinstance(entry[key], bool):
                     raise ValueError(f"{key} must be a number {bound}, got {entry[key]!r}")
                 try:
