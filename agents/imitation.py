@@ -203,17 +203,39 @@ class ImitationConfig:
 
 
 class Dataset:
-    """Observation-action pairs, growing round by round, with optional per-state extras; saved as one ``.npz``."""
+    """Observation-action pairs, growing round by round, with optional per-state extras; saved as one ``.npz``.
+
+    Each quantity is one contiguous array, grown by half again when full (amortised O(1) per added state), so
+    that a fit reads views of it rather than stacking copies: a list of per-state arrays held a 1M-step DAgger
+    run's data some four times over at each fit. Columns are named as in the saved file: ``actions``
+    ``(N, n)``, ``episode_ids`` ``(N,)``, ``obs_KEY`` per observation key and ``extra_KEY`` per extra (the damper
+    loss's ``gaps`` and ``rows``), all float32 but the episode ids.
+    """
+
+    #: The capacity of the first allocation [states].
+    INITIAL_CAPACITY = 1024
 
     def __init__(self) -> None:
-        self.observations: dict[str, list[NDArray[np.float32]]] = {}
-        self.actions: list[NDArray[np.float32]] = []
-        self.episode_ids: list[int] = []
-        #: Per-state arrays beside the observation (the damper loss's ``gaps`` and ``rows``).
-        self.extras: dict[str, list[NDArray[np.float32]]] = {}
+        self._columns: dict[str, NDArray[Any]] = {}
+        self._size = 0
+        self._capacity = self.INITIAL_CAPACITY
 
     def __len__(self) -> int:
-        return len(self.actions)
+        return self._size
+
+    @property
+    def actions(self) -> NDArray[np.float32]:
+        """``(N, n)`` the labels (a view: do not write to it)."""
+        return self._column("actions")
+
+    @property
+    def episode_ids(self) -> NDArray[np.int64]:
+        """``(N,)`` the episode each pair comes from (a view: do not write to it)."""
+        return self._column("episode_ids")
+
+    def _column(self, name: str) -> NDArray[Any]:
+        column = self._columns.get(name)
+        return np.zeros(0, np.float32) if column is None else column[: self._size]
 
     def add(
         self,
@@ -222,40 +244,74 @@ class Dataset:
         episode: int,
         extras: dict[str, NDArray[np.float64]] | None = None,
     ) -> None:
-        for key, value in observation.items():
-            self.observations.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
-        self.actions.append(np.asarray(action, dtype=np.float32))
-        self.episode_ids.append(episode)
-        for key, extra in (extras or {}).items():
-            self.extras.setdefault(key, []).append(np.asarray(extra, dtype=np.float32))
-
-    def extra_arrays(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray[np.float32]]:
-        """``{key: (N, ...)}`` of the extras, optionally only where ``mask``.
+        """Append one state.
 
         Raises:
-            ValueError: If some states lack an extra that others carry.
+            ValueError: If its observation keys or extras, or the shape of any of them, differ from the states'
+                before it.
         """
-        short = [key for key, values in self.extras.items() if len(values) != len(self.actions)]
-        if short:
-            raise ValueError(f"extras {short} cover only some of the {len(self.actions)} states")
-        arrays = {key: np.stack(values) for key, values in self.extras.items()}
-        return arrays if mask is None else {key: value[mask] for key, value in arrays.items()}
+        row: dict[str, Any] = {"actions": action, "episode_ids": episode}
+        row.update({f"obs_{key}": value for key, value in observation.items()})
+        row.update({f"extra_{key}": value for key, value in (extras or {}).items()})
+        if not self._columns:
+            for name, value in row.items():
+                dtype = np.int64 if name == "episode_ids" else np.float32
+                self._columns[name] = np.empty((self._capacity, *np.shape(value)), dtype)
+        elif row.keys() != self._columns.keys():
+            raise ValueError(f"a state with columns {sorted(row)} cannot join a data set of {sorted(self._columns)}")
+        if self._size == self._capacity:
+            self.reserve(max(self.INITIAL_CAPACITY, self._capacity + self._capacity // 2))
+        for name, value in row.items():
+            if np.shape(value) != self._columns[name].shape[1:]:
+                raise ValueError(f"{name} has shape {np.shape(value)}, the data set's {self._columns[name].shape[1:]}")
+        for name, value in row.items():
+            self._columns[name][self._size] = value
+        self._size += 1
+
+    def reserve(self, capacity: int) -> None:
+        """Make room for ``capacity`` states in all, so that none of them moves the data.
+
+        Untouched room costs address space, not memory, where growing as states arrive would briefly hold the
+        data twice over (old and new arrays); a run that knows its budget reserves it once.
+        """
+        check_positive_int("capacity", capacity)
+        if capacity <= self._capacity:
+            return
+        self._capacity = capacity
+        for name, column in self._columns.items():
+            larger = np.empty((capacity, *column.shape[1:]), column.dtype)
+            larger[: self._size] = column[: self._size]
+            self._columns[name] = larger
+
+    def _select(self, names: list[str], mask: NDArray[np.bool_] | None) -> list[NDArray[Any]]:
+        """The columns ``names``, where ``mask``: views where it picks one run of pairs, copies elsewhere."""
+        if mask is None:
+            return [self._column(name) for name in names]
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self._size,):
+            raise ValueError(f"mask has shape {mask.shape}, the data set ({self._size},)")
+        picked = np.flatnonzero(mask)
+        if len(picked) == 0 or picked[-1] - picked[0] + 1 == len(picked):
+            # The held-out pairs are the first episodes' and the training pairs the rest: each is one slice.
+            span = slice(int(picked[0]), int(picked[-1]) + 1) if len(picked) else slice(0, 0)
+            return [self._column(name)[span] for name in names]
+        return [self._column(name)[picked] for name in names]
+
+    def extra_arrays(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray[np.float32]]:
+        """``{key: (N, ...)}`` of the extras, optionally only where ``mask`` (views where it can: do not write)."""
+        names = [name for name in self._columns if name.startswith("extra_")]
+        return {name[6:]: value for name, value in zip(names, self._select(names, mask), strict=True)}
 
     def arrays(self, mask: NDArray[np.bool_] | None = None) -> tuple[dict[str, NDArray[np.float32]], NDArray[np.float32]]:
-        """``({key: (N, ...)}, (N, n))``, optionally only where ``mask``."""
-        observations = {key: np.stack(values) for key, values in self.observations.items()}
-        actions = np.stack(self.actions)
-        if mask is None:
-            return observations, actions
-        return {key: value[mask] for key, value in observations.items()}, actions[mask]
+        """``({key: (N, ...)}, (N, n))``, optionally only where ``mask`` (views where it can: do not write)."""
+        names = [name for name in self._columns if name.startswith("obs_")]
+        *observations, actions = self._select([*names, "actions"], mask)
+        return {name[4:]: value for name, value in zip(names, observations, strict=True)}, actions
 
     def save(self, path: Path) -> None:
-        observations, actions = self.arrays()
         partial = path.with_name(path.name + ".partial.npz")
-        arrays: dict[str, Any] = {"actions": actions, "episode_ids": np.array(self.episode_ids)}
-        arrays.update({f"obs_{key}": value for key, value in observations.items()})
-        arrays.update({f"extra_{key}": value for key, value in self.extra_arrays().items()})
-        np.savez_compressed(partial, **arrays)
+        columns: dict[str, Any] = {name: self._column(name) for name in self._columns}
+        np.savez_compressed(partial, **columns)
         partial.replace(path)
 
     @classmethod
@@ -263,13 +319,12 @@ class Dataset:
         """The first ``size`` pairs saved at ``path``."""
         dataset = cls()
         with np.load(path) as archive:
-            keys = [name[4:] for name in archive.files if name.startswith("obs_")]
-            observations = {key: archive[f"obs_{key}"][:size] for key in keys}
-            extras = {name[6:]: archive[name][:size] for name in archive.files if name.startswith("extra_")}
-            actions, episodes = archive["actions"][:size], archive["episode_ids"][:size]
-        dataset.observations = {key: list(value) for key, value in observations.items()}
-        dataset.extras = {key: list(value) for key, value in extras.items()}
-        dataset.actions, dataset.episode_ids = list(actions), [int(e) for e in episodes]
+            for name in archive.files:
+                column = archive[name]
+                # A copy of the first pairs only, so that the rest of a longer file is not kept alive.
+                dataset._columns[name] = column[:size].copy() if len(column) > size else column
+        dataset._size = min(size, len(dataset._columns["actions"])) if dataset._columns else 0
+        dataset._capacity = dataset._size
         return dataset
 
 
@@ -516,6 +571,61 @@ def _new_model(env: gym.Env[Any, Any], config: ImitationConfig, seed: int) -> An
     return PPO("MultiInputPolicy", env, policy_kwargs=kwargs, seed=seed, device="cpu", verbose=0)
 
 
+def _pairs_to_come(steps_left: int, config: ImitationConfig, env: gym.Env[Any, Any]) -> int:
+    """An upper bound on the pairs a run with ``steps_left`` env steps still collects.
+
+    Each round's last episode finishes past the round's budget, by less than one episode.
+    """
+    if steps_left <= 0:
+        return 0
+    rounds = 1 if config.round_timesteps == 0 else 1 + -(-steps_left // config.round_timesteps)
+    episode_steps = env.spec.max_episode_steps if env.spec is not None and env.spec.max_episode_steps else 0
+    return steps_left + rounds * episode_steps
+
+
+def _fit_round(
+    model: Any,
+    optimizer: Any,
+    dataset: Dataset,
+    state: dict[str, Any],
+    config: ImitationConfig,
+    spec: ImitationSpec,
+    env: gym.Env[Any, Any],
+    eval_env: gym.Env[Any, Any],
+) -> dict[str, Any]:
+    """Refit the learner on the data set's training pairs; the round's record, validation included.
+
+    A function of its own so that its views of the data set die with it: one kept across the next round's
+    collection would hold the data set's old arrays alive when they grow.
+    """
+    heldout = heldout_mask(dataset, state["demo_episodes"])
+    train_obs, train_actions = dataset.arrays(~heldout)
+    if state["rounds"] == 0:
+        set_input_statistics(model, train_obs)
+    base: Any = env.unwrapped
+    damper = make_damper_loss(config, dataset, ~heldout, base.max_joint_step)
+    loss = fit(
+        model,
+        optimizer,
+        train_obs,
+        train_actions,
+        config.epochs,
+        config.batch_size,
+        spec.seed + state["rounds"],
+        damper,
+        config.max_grad_norm,
+    )
+    held_obs, held_actions = dataset.arrays(heldout)
+    return {
+        "round": state["rounds"],
+        "timesteps": state["steps"],
+        "pairs": int((~heldout).sum()),
+        "train_loss": loss,
+        "heldout_action_rmse": action_rmse(model, held_obs, held_actions),
+        **validation_record(eval_env, model, spec.eval_episodes),
+    }
+
+
 def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any]:
     """Run (or resume) BC or DAgger to its budget; the final and best validation records.
 
@@ -582,6 +692,7 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             "wall_s": 0.0,
         }
         model, dataset, metrics = _new_model(env, config, spec.seed), Dataset(), []
+    dataset.reserve(max(1, len(dataset) + _pairs_to_come(budget - state["steps"], config, env)))
     optimizer = torch.optim.Adam(model.policy.parameters(), lr=config.learning_rate)
     optimizer_path = checkpoint / "optimizer.pt"
     if state["rounds"] and optimizer_path.is_file():
@@ -612,32 +723,7 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
                 dataset.save(checkpoint / "dataset.npz")
                 state["pairs"], state["wall_s"] = len(dataset), time.perf_counter() - clock
                 _write_json(state_path, state)
-            heldout = heldout_mask(dataset, state["demo_episodes"])
-            train_obs, train_actions = dataset.arrays(~heldout)
-            if state["rounds"] == 0:
-                set_input_statistics(model, train_obs)
-            base: Any = env.unwrapped
-            damper = make_damper_loss(config, dataset, ~heldout, base.max_joint_step)
-            loss = fit(
-                model,
-                optimizer,
-                train_obs,
-                train_actions,
-                config.epochs,
-                config.batch_size,
-                spec.seed + state["rounds"],
-                damper,
-                config.max_grad_norm,
-            )
-            held_obs, held_actions = dataset.arrays(heldout)
-            record = {
-                "round": state["rounds"],
-                "timesteps": state["steps"],
-                "pairs": int((~heldout).sum()),
-                "train_loss": loss,
-                "heldout_action_rmse": action_rmse(model, held_obs, held_actions),
-                **validation_record(eval_env, model, spec.eval_episodes),
-            }
+            record = _fit_round(model, optimizer, dataset, state, config, spec, env, eval_env)
             record["wall_s"] = round(time.perf_counter() - clock, 1)
             metrics.append(record)
             if progress:

@@ -49,7 +49,7 @@ def main() -> None:
     extras = dataset.extra_arrays()
     if "gaps" not in extras:
         parser.error(f"{args.run} stored no gaps: it trained with safety_weight 0")
-    labels = np.stack(dataset.actions)  # the labels alone: dataset.arrays() would stack every observation too
+    labels = dataset.actions
     env_id = json.loads((args.run / "config.json").read_text())["env_id"]
     env = gym.make(env_id)
     max_joint_step = env.unwrapped.max_joint_step  # type: ignore[attr-defined]

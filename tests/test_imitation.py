@@ -20,6 +20,7 @@ from agents.imitation import (
     ImitationConfig,
     ImitationSpec,
     _new_model,
+    _pairs_to_come,
     _training_seeds,
     collect,
     fit,
@@ -29,6 +30,7 @@ from agents.imitation import (
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
 from agents.training import make_training_env
+from agents.zoo_config import read_entry
 from conftest import kill_when_checkpointed
 from controllers.newton import DampingParams
 from gym_newtonpf.expert import DAMPER_FRACTION, ControllerPolicy
@@ -62,13 +64,74 @@ def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: s
         assert stored == (["extra_gaps", "extra_rows"] if safety_weight else [])
         if safety_weight:
             assert archive["extra_rows"].shape == (len(archive["actions"]), 15, 15)
+        pairs = len(archive["actions"])
     env = make_training_env(ENV_ID, {}, None, False)
+    # The run reserved room for all of its pairs at the start, so its data never moved.
+    assert pairs <= _pairs_to_come(900, ImitationConfig.from_entry(read_entry(config, ENV_ID), algo), env)
     name, model = load_agent(str(tmp_path / "run" / "model.zip"), env)
     assert name == "ppo"  # saved as a PPO model: PPO can fine-tune it, the evaluator loads it
     observation, _ = env.reset(seed=VALIDATION_SEED)
     action, _ = model.predict(observation, deterministic=True)
     assert action.shape == (15,)
     env.close()
+
+
+def test_the_data_set_grows_in_place_saves_and_loads_its_columns_and_slices_without_copying(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    states = [
+        (
+            {"observation": rng.normal(size=4), "desired_goal": rng.normal(size=2)},
+            rng.normal(size=3),
+            i // 7,
+            rng.normal(size=(3, 3)),
+        )
+        for i in range(2 * Dataset.INITIAL_CAPACITY + 5)  # past the first allocation twice
+    ]
+    dataset = Dataset()
+    for observation, action, episode, rows in states:
+        dataset.add(observation, action, episode, {"rows": rows})
+    assert len(dataset) == len(states)
+    observations, actions = dataset.arrays()
+    np.testing.assert_array_equal(actions, np.array([s[1] for s in states], dtype=np.float32))
+    np.testing.assert_array_equal(observations["desired_goal"], np.array([s[0]["desired_goal"] for s in states], np.float32))
+    np.testing.assert_array_equal(dataset.extra_arrays()["rows"], np.array([s[3] for s in states], dtype=np.float32))
+    np.testing.assert_array_equal(dataset.episode_ids, [s[2] for s in states])
+    # The held-out pairs (the first episodes') and the rest are each one run of pairs: views, not copies.
+    heldout = dataset.episode_ids < 20
+    for mask in (heldout, ~heldout):
+        selected, labels = dataset.arrays(mask)
+        assert np.shares_memory(labels, actions)
+        assert np.shares_memory(dataset.extra_arrays(mask)["rows"], dataset.extra_arrays()["rows"])
+        np.testing.assert_array_equal(labels, actions[mask])
+        np.testing.assert_array_equal(selected["observation"], observations["observation"][mask])
+    scattered = np.arange(len(states)) % 3 == 0
+    np.testing.assert_array_equal(dataset.arrays(scattered)[1], actions[scattered])
+    np.testing.assert_array_equal(dataset.extra_arrays(scattered)["rows"], dataset.extra_arrays()["rows"][scattered])
+    # The file holds the documented columns; loading a prefix gives that prefix.
+    dataset.save(tmp_path / "dataset.npz")
+    with np.load(tmp_path / "dataset.npz") as archive:
+        assert sorted(archive.files) == ["actions", "episode_ids", "extra_rows", "obs_desired_goal", "obs_observation"]
+        assert len(archive["actions"]) == len(states)
+    loaded = Dataset.load(tmp_path / "dataset.npz", 100)
+    assert len(loaded) == 100
+    np.testing.assert_array_equal(loaded.arrays()[1], actions[:100])
+    loaded.add(*states[0][:3], {"rows": states[0][3]})  # a loaded data set goes on growing
+    np.testing.assert_array_equal(loaded.actions[-1], actions[0])
+    np.testing.assert_array_equal(loaded.extra_arrays()["rows"][:100], dataset.extra_arrays()["rows"][:100])
+
+
+def test_the_data_set_refuses_a_state_of_other_keys_or_shapes() -> None:
+    dataset = Dataset()
+    dataset.add({"observation": np.zeros(4)}, np.zeros(3), 0, {"rows": np.zeros((3, 3))})
+    with pytest.raises(ValueError, match=r"a state with columns \['actions', 'episode_ids', 'obs_observation'\] cannot join"):
+        dataset.add({"observation": np.zeros(4)}, np.zeros(3), 0)
+    with pytest.raises(ValueError, match=r"obs_observation has shape \(5,\), the data set's \(4,\)"):
+        dataset.add({"observation": np.zeros(5)}, np.zeros(3), 0, {"rows": np.zeros((3, 3))})
+    with pytest.raises(ValueError, match=r"mask has shape \(2,\), the data set \(1,\)"):
+        dataset.arrays(np.ones(2, dtype=bool))
+    with pytest.raises(ValueError, match="capacity"):
+        dataset.reserve(0)
+    assert len(dataset) == 1
 
 
 def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
