@@ -49,7 +49,8 @@ class StandardizedExtractor(BaseFeaturesExtractor):
     def set_statistics(self, observations: dict[str, NDArray[np.float32]]) -> None:
         """Set the mean and standard deviation from ``observations`` (``{key: (N, ...)}``)."""
         with torch.no_grad():
-            flat = self.flatten({key: torch.as_tensor(value) for key, value in observations.items()})
+            # A copy (torch.tensor): the observations may be an imitation data set's read-only views.
+            flat = self.flatten({key: torch.tensor(value) for key, value in observations.items()})
             std = flat.std(dim=0)
             self.get_buffer("mean").copy_(flat.mean(dim=0))
             self.get_buffer("std").copy_(torch.where(std < MIN_STD, torch.ones_like(std), std))

@@ -73,7 +73,9 @@ the saved data, a collection cut short starts its round again.
 from __future__ import annotations
 
 import json
+import operator
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -206,8 +208,9 @@ class Dataset:
     """Observation-action pairs, growing round by round, with optional per-state extras; saved as one ``.npz``.
 
     Each quantity is one contiguous array, grown by half again when full (amortised O(1) per added state), so
-    that a fit reads views of it rather than stacking copies: a list of per-state arrays held a 1M-step DAgger
-    run's data some four times over at each fit. Columns are named as in the saved file: ``actions``
+    that a fit reads views of it rather than stacking copies: a round of a ``dagger.yml`` run near 1M steps
+    peaked at 3.9 GB this way, at 7.9 GB with per-state arrays stacked for each fit (README, "Training agents").
+    Columns are named as in the saved file: ``actions``
     ``(N, n)``, ``episode_ids`` ``(N,)``, ``obs_KEY`` per observation key and ``extra_KEY`` per extra (the damper
     loss's ``gaps`` and ``rows``), all float32 but the episode ids.
     """
@@ -234,8 +237,11 @@ class Dataset:
         return self._column("episode_ids")
 
     def _column(self, name: str) -> NDArray[Any]:
+        """The column's filled rows, as a read-only view: the data set is only ever appended to."""
         column = self._columns.get(name)
-        return np.zeros(0, np.float32) if column is None else column[: self._size]
+        view = np.zeros(0, np.int64 if name == "episode_ids" else np.float32) if column is None else column[: self._size]
+        view.flags.writeable = False
+        return view
 
     def add(
         self,
@@ -249,8 +255,9 @@ class Dataset:
         Raises:
             ValueError: If its observation keys or extras, or the shape of any of them, differ from the states'
                 before it.
+            TypeError: If ``episode`` is not an integer.
         """
-        row: dict[str, Any] = {"actions": action, "episode_ids": episode}
+        row: dict[str, Any] = {"actions": action, "episode_ids": operator.index(episode)}
         row.update({f"obs_{key}": value for key, value in observation.items()})
         row.update({f"extra_{key}": value for key, value in (extras or {}).items()})
         if not self._columns:
@@ -259,11 +266,11 @@ class Dataset:
                 self._columns[name] = np.empty((self._capacity, *np.shape(value)), dtype)
         elif row.keys() != self._columns.keys():
             raise ValueError(f"a state with columns {sorted(row)} cannot join a data set of {sorted(self._columns)}")
-        if self._size == self._capacity:
-            self.reserve(max(self.INITIAL_CAPACITY, self._capacity + self._capacity // 2))
         for name, value in row.items():
             if np.shape(value) != self._columns[name].shape[1:]:
                 raise ValueError(f"{name} has shape {np.shape(value)}, the data set's {self._columns[name].shape[1:]}")
+        if self._size == self._capacity:
+            self.reserve(max(self.INITIAL_CAPACITY, self._capacity + self._capacity // 2))
         for name, value in row.items():
             self._columns[name][self._size] = value
         self._size += 1
@@ -272,7 +279,8 @@ class Dataset:
         """Make room for ``capacity`` states in all, so that none of them moves the data.
 
         Untouched room costs address space, not memory, where growing as states arrive would briefly hold the
-        data twice over (old and new arrays); a run that knows its budget reserves it once.
+        data twice over (old and new arrays); a run that knows its budget reserves it once, so that one too large
+        for the machine fails at its start (``MemoryError``) rather than hours into it.
         """
         check_positive_int("capacity", capacity)
         if capacity <= self._capacity:
@@ -287,9 +295,9 @@ class Dataset:
         """The columns ``names``, where ``mask``: views where it picks one run of pairs, copies elsewhere."""
         if mask is None:
             return [self._column(name) for name in names]
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (self._size,):
-            raise ValueError(f"mask has shape {mask.shape}, the data set ({self._size},)")
+        mask = np.asarray(mask)
+        if mask.dtype != np.bool_ or mask.shape != (self._size,):
+            raise ValueError(f"mask must be a boolean array of shape ({self._size},), got {mask.dtype} {mask.shape}")
         picked = np.flatnonzero(mask)
         if len(picked) == 0 or picked[-1] - picked[0] + 1 == len(picked):
             # The held-out pairs are the first episodes' and the training pairs the rest: each is one slice.
@@ -298,12 +306,12 @@ class Dataset:
         return [self._column(name)[picked] for name in names]
 
     def extra_arrays(self, mask: NDArray[np.bool_] | None = None) -> dict[str, NDArray[np.float32]]:
-        """``{key: (N, ...)}`` of the extras, optionally only where ``mask`` (views where it can: do not write)."""
+        """``{key: (N, ...)}`` of the extras, optionally only where ``mask`` (read-only views where it can)."""
         names = [name for name in self._columns if name.startswith("extra_")]
         return {name[6:]: value for name, value in zip(names, self._select(names, mask), strict=True)}
 
     def arrays(self, mask: NDArray[np.bool_] | None = None) -> tuple[dict[str, NDArray[np.float32]], NDArray[np.float32]]:
-        """``({key: (N, ...)}, (N, n))``, optionally only where ``mask`` (views where it can: do not write)."""
+        """``({key: (N, ...)}, (N, n))``, optionally only where ``mask`` (read-only views where it can)."""
         names = [name for name in self._columns if name.startswith("obs_")]
         *observations, actions = self._select([*names, "actions"], mask)
         return {name[4:]: value for name, value in zip(names, observations, strict=True)}, actions
@@ -316,14 +324,20 @@ class Dataset:
 
     @classmethod
     def load(cls, path: Path, size: int) -> Dataset:
-        """The first ``size`` pairs saved at ``path``."""
+        """The first ``size`` pairs saved at ``path``.
+
+        Raises:
+            ValueError: If a column of the file holds fewer than ``size`` pairs.
+        """
         dataset = cls()
         with np.load(path) as archive:
             for name in archive.files:
                 column = archive[name]
+                if len(column) < size:
+                    raise ValueError(f"{path} holds {len(column)} pairs of {name}, fewer than the {size} asked for")
                 # A copy of the first pairs only, so that the rest of a longer file is not kept alive.
                 dataset._columns[name] = column[:size].copy() if len(column) > size else column
-        dataset._size = min(size, len(dataset._columns["actions"])) if dataset._columns else 0
+        dataset._size = size if dataset._columns else 0
         dataset._capacity = dataset._size
         return dataset
 
@@ -379,6 +393,19 @@ def _policy_mean(policy: Any, observations: dict[str, Any]) -> Any:
     return policy.get_distribution(observations).distribution.mean
 
 
+def _shared_tensor(array: NDArray[Any]) -> Any:
+    """A tensor on ``array``'s memory, a read-only view of the data set included, without copying it.
+
+    Torch warns that it cannot honour a read-only flag; the fit only reads these (it gathers each batch into a
+    new tensor), so the warning is silenced here and nowhere else.
+    """
+    import torch
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="The given NumPy array is not writable", category=UserWarning)
+        return torch.as_tensor(array)
+
+
 def fit(
     model: Any,
     optimizer: Any,
@@ -404,10 +431,10 @@ def fit(
     policy = model.policy
     policy.set_training_mode(True)
     generator = np.random.default_rng(seed)
-    target_all = torch.as_tensor(actions)
-    tensors = {key: torch.as_tensor(value) for key, value in observations.items()}
+    target_all = _shared_tensor(actions)
+    tensors = {key: _shared_tensor(value) for key, value in observations.items()}
     if damper is not None:
-        gaps_all, rows_all = torch.as_tensor(damper.gaps), torch.as_tensor(damper.rows)
+        gaps_all, rows_all = _shared_tensor(damper.gaps), _shared_tensor(damper.rows)
     loss_sum, batches = 0.0, 0
     for _ in range(epochs):
         order = torch.as_tensor(generator.permutation(len(actions)))
@@ -571,16 +598,16 @@ def _new_model(env: gym.Env[Any, Any], config: ImitationConfig, seed: int) -> An
     return PPO("MultiInputPolicy", env, policy_kwargs=kwargs, seed=seed, device="cpu", verbose=0)
 
 
-def _pairs_to_come(steps_left: int, config: ImitationConfig, env: gym.Env[Any, Any]) -> int:
-    """An upper bound on the pairs a run with ``steps_left`` env steps still collects.
+def _pairs_to_come(steps_left: int, env: gym.Env[Any, Any]) -> int:
+    """An upper bound on the pairs (one per env step) a run with ``steps_left`` env steps still collects.
 
-    Each round's last episode finishes past the round's budget, by less than one episode.
+    A round's last episode finishes past its budget, by less than one episode, and the next round's budget is
+    what is left of the run's: so the run ends less than one episode past its own.
     """
     if steps_left <= 0:
         return 0
-    rounds = 1 if config.round_timesteps == 0 else 1 + -(-steps_left // config.round_timesteps)
     episode_steps = env.spec.max_episode_steps if env.spec is not None and env.spec.max_episode_steps else 0
-    return steps_left + rounds * episode_steps
+    return steps_left + episode_steps
 
 
 def _fit_round(
@@ -692,7 +719,7 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
             "wall_s": 0.0,
         }
         model, dataset, metrics = _new_model(env, config, spec.seed), Dataset(), []
-    dataset.reserve(max(1, len(dataset) + _pairs_to_come(budget - state["steps"], config, env)))
+    dataset.reserve(max(1, len(dataset) + _pairs_to_come(budget - state["steps"], env)))
     optimizer = torch.optim.Adam(model.policy.parameters(), lr=config.learning_rate)
     optimizer_path = checkpoint / "optimizer.pt"
     if state["rounds"] and optimizer_path.is_file():

@@ -30,7 +30,6 @@ from agents.imitation import (
 from agents.loading import load_agent
 from agents.seeds import VALIDATION_SEED
 from agents.training import make_training_env
-from agents.zoo_config import read_entry
 from conftest import kill_when_checkpointed
 from controllers.newton import DampingParams
 from gym_newtonpf.expert import DAMPER_FRACTION, ControllerPolicy
@@ -66,8 +65,8 @@ def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: s
             assert archive["extra_rows"].shape == (len(archive["actions"]), 15, 15)
         pairs = len(archive["actions"])
     env = make_training_env(ENV_ID, {}, None, False)
-    # The run reserved room for all of its pairs at the start, so its data never moved.
-    assert pairs <= _pairs_to_come(900, ImitationConfig.from_entry(read_entry(config, ENV_ID), algo), env)
+    # The room the run reserved at its start holds all of its pairs, so its data never had to grow.
+    assert pairs <= _pairs_to_come(900, env)
     name, model = load_agent(str(tmp_path / "run" / "model.zip"), env)
     assert name == "ppo"  # saved as a PPO model: PPO can fine-tune it, the evaluator loads it
     observation, _ = env.reset(seed=VALIDATION_SEED)
@@ -120,18 +119,27 @@ def test_the_data_set_grows_in_place_saves_and_loads_its_columns_and_slices_with
     np.testing.assert_array_equal(loaded.extra_arrays()["rows"][:100], dataset.extra_arrays()["rows"][:100])
 
 
-def test_the_data_set_refuses_a_state_of_other_keys_or_shapes() -> None:
+def test_the_data_set_refuses_a_state_of_other_keys_or_shapes_and_writes_through_its_views(tmp_path: Path) -> None:
     dataset = Dataset()
     dataset.add({"observation": np.zeros(4)}, np.zeros(3), 0, {"rows": np.zeros((3, 3))})
     with pytest.raises(ValueError, match=r"a state with columns \['actions', 'episode_ids', 'obs_observation'\] cannot join"):
         dataset.add({"observation": np.zeros(4)}, np.zeros(3), 0)
     with pytest.raises(ValueError, match=r"obs_observation has shape \(5,\), the data set's \(4,\)"):
         dataset.add({"observation": np.zeros(5)}, np.zeros(3), 0, {"rows": np.zeros((3, 3))})
-    with pytest.raises(ValueError, match=r"mask has shape \(2,\), the data set \(1,\)"):
+    with pytest.raises(ValueError, match=r"mask must be a boolean array of shape \(1,\), got bool \(2,\)"):
         dataset.arrays(np.ones(2, dtype=bool))
+    with pytest.raises(ValueError, match=r"mask must be a boolean array of shape \(1,\), got int64 \(1,\)"):
+        dataset.arrays(np.ones(1, dtype=np.int64))
+    with pytest.raises(TypeError):
+        dataset.add({"observation": np.zeros(4)}, np.zeros(3), 2.7, {"rows": np.zeros((3, 3))})
     with pytest.raises(ValueError, match="capacity"):
         dataset.reserve(0)
     assert len(dataset) == 1
+    with pytest.raises(ValueError, match="read-only"):
+        dataset.actions[0] = 1.0  # the data set is only appended to, never rewritten through its views
+    dataset.save(tmp_path / "one.npz")
+    with pytest.raises(ValueError, match=r"holds 1 pairs of actions, fewer than the 2 asked for"):
+        Dataset.load(tmp_path / "one.npz", 2)
 
 
 def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
