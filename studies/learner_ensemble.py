@@ -1,0 +1,128 @@
+"""Do several DAgger learners, averaged, keep off the obstacles that each alone runs into? (README, imitation).
+
+    .venv/bin/python studies/learner_ensemble.py --agents pretrained:dagger-medium runs/dagger_s1/best_model.zip \
+        runs/dagger_s2/best_model.zip --slowdowns 0 5 --episodes 400 --json results/learner_ensemble.json
+
+Drives ``--episodes`` validation scenes of ``--env`` (seeds from ``--seed``) with each agent of ``--agents`` alone,
+then with their ensemble for each ``k`` of ``--slowdowns``: the ensemble acts the members' mean deterministic
+action :math:`\\bar a`, scaled down where they disagree,
+
+.. math::
+
+    a = \\frac{\\bar a}{1 + k\\,\\sigma}, \\qquad
+    \\sigma = \\Big(\\frac{1}{M n}\\sum_{m,j} (a_{m,j} - \\bar a_j)^2\\Big)^{1/2},
+
+with :math:`M` members and :math:`n` joints (``k = 0``: the plain mean). Fitted learners err most where they
+disagree (on held-out states the members' spread ranks with their mean's error at Spearman's rho 0.69,
+``studies/imitation_fit.py --ensemble``), so the question is whether the mean, or a mean that slows where it is
+unsure, crashes less in closed loop than its members. It reports each policy's success and collision rates with
+their 95 % intervals (the evaluator's summary, as ``newtonpf eval`` writes it) and its timeouts.
+
+The members must share an env and act on its joints (no wrapper). The runs in the command are the
+``dagger.yml`` recipe with ``--seed 1`` and ``--seed 2`` (README, Imitation: ``newtonpf train --algo dagger
+--env NewtonPF/PlanarReach-v1 --seed S --steps 1000000 --out runs/dagger_sS``), beside the shipped seed-0
+learner. The default seeds (910,000 on) are validation scenes that no training run or model choice had used when
+this study was written. A study, not a test: its figures depend on the episode count. The command above, with
+``--slowdowns 0 2 5 10``, took 9 min on one core of the 2-core CI machine (AMD EPYC), nothing beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.evaluation import format_rate, make_env, run_episode, summarise
+from agents.loading import load_agent, read_agent_card
+from agents.seeds import VALIDATION_END, VALIDATION_SEED
+
+
+class EnsemblePolicy:
+    """The members' mean deterministic action, divided by :math:`1 + k\\sigma` (module docstring).
+
+    Its ``predict`` has the signature the evaluator calls (:func:`agents.evaluation.run_episode`); it always acts
+    deterministically, and ignores ``episode_start`` (the learners here have no memory).
+    """
+
+    def __init__(self, models: list[Any], slowdown: float) -> None:
+        self.models, self.slowdown = models, slowdown
+
+    def predict(self, observation: Any, episode_start: Any = None, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        # Each member's acted action is clipped to the action range, as the env would clip it.
+        actions = np.stack([np.clip(model.predict(observation, deterministic=True)[0], -1.0, 1.0) for model in self.models])
+        mean = actions.mean(axis=0)
+        spread = float(np.sqrt(np.mean((actions - mean) ** 2)))
+        return (mean / (1.0 + self.slowdown * spread)).astype(np.float32), None
+
+
+def slowdown_value(text: str) -> float:
+    """A slowdown ``k`` >= 0 (an ``argparse`` type).
+
+    Raises:
+        argparse.ArgumentTypeError: If ``text`` is not a finite number >= 0.
+    """
+    try:
+        value = float(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"a slowdown is a finite number >= 0, got {text!r}") from error
+    if not (np.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"a slowdown must be a finite number >= 0, got {value}")
+    return value
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", nargs="+", required=True, help="two or more of PATH, ALGO:PATH or pretrained:NAME")
+    parser.add_argument("--env", help="one of our ids (default: the env the first agent trained on, from its card)")
+    parser.add_argument("--slowdowns", type=slowdown_value, nargs="+", default=[0.0, 5.0])
+    parser.add_argument("--episodes", type=int, default=400)
+    parser.add_argument("--seed", type=int, default=910_000, help="the first validation scene (default 910,000)")
+    parser.add_argument("--json", type=Path, help="write the figures here")
+    args = parser.parse_args()
+    low, high = VALIDATION_SEED, VALIDATION_END
+    if args.episodes < 1 or not low <= args.seed <= high - args.episodes:
+        parser.error(
+            f"--episodes must be >= 1 and the scenes validation ones, seeds in [{low}, {high}), "
+            f"got --seed {args.seed} and --episodes {args.episodes}"
+        )
+    if len(args.agents) < 2:
+        parser.error(f"an ensemble needs two or more --agents, got {len(args.agents)}")
+    cards = [read_agent_card(agent) for agent in args.agents]
+    for agent, card in zip(args.agents, cards, strict=True):
+        if card.get("env_wrapper") is not None:
+            parser.error(f"{agent} acts through the wrapper {card['env_wrapper']!r}; the ensemble averages joint actions")
+    kwargs = {json.dumps(card.get("env_kwargs", {}), sort_keys=True) for card in cards}
+    if len(kwargs) > 1:
+        parser.error(f"the agents observe differently configured envs ({sorted(kwargs)}); they cannot share one")
+    env_id = args.env or cards[0].get("env_id", "NewtonPF/PlanarReach-v1")
+    env = make_env(env_id, **cards[0].get("env_kwargs", {}))
+    models = [load_agent(agent, env)[1] for agent in args.agents]
+    members = zip(args.agents, models, strict=True)
+    policies: list[tuple[str, Any]] = [(agent, EnsemblePolicy([model], 0.0)) for agent, model in members]
+    policies += [(f"ensemble of {len(models)}, k {slowdown:g}", EnsemblePolicy(models, slowdown)) for slowdown in args.slowdowns]
+    result: dict[str, Any] = {"agents": args.agents, "env": env_id, "first_seed": args.seed, "policies": []}
+    for name, policy in policies:
+        records = [run_episode(env, policy, args.seed + index) for index in range(args.episodes)]
+        # The evaluator's own summary, so that the rates and their 95 % intervals are computed as everywhere else.
+        summary = summarise(env_id, name, args.seed, records)
+        summary["timeout_rate"] = float(np.mean([not (record.success or record.collision) for record in records]))
+        result["policies"].append(summary)
+        success = format_rate(summary["success_rate"], summary["success_ci95"])
+        collisions = format_rate(summary["collision_rate"], summary["collision_ci95"])
+        print(
+            f"{name}: success {success}, collisions {collisions}, "
+            f"timeouts {100 * summary['timeout_rate']:.1f} %, mean ticks {summary['mean_steps']:.0f}",
+            flush=True,
+        )
+    env.close()
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
