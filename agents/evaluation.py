@@ -259,6 +259,28 @@ def summarise(
     }
 
 
+def score_policy(env: gym.Env[Any, Any], env_id: str, name: str, policy: Any, first_seed: int, episodes: int) -> dict[str, Any]:
+    """:func:`summarise` of ``policy`` on the scenes ``first_seed + i``, ``i < episodes``, plus its ``"timeout_rate"``.
+
+    ``policy`` is anything with SB3's ``predict`` (:func:`run_episode`), e.g. a study's wrapped agent; a timeout is
+    an episode that ends in neither success nor collision (the step limit).
+    """
+    records = [run_episode(env, policy, first_seed + index) for index in range(episodes)]
+    summary = summarise(env_id, name, first_seed, records)
+    summary["timeout_rate"] = float(np.mean([not (record.success or record.collision) for record in records]))
+    return summary
+
+
+def format_outcomes(summary: dict[str, Any]) -> str:
+    """One line of a :func:`score_policy` summary: success and collisions with their 95 % intervals, timeouts, ticks."""
+    success = format_rate(summary["success_rate"], summary["success_ci95"])
+    collisions = format_rate(summary["collision_rate"], summary["collision_ci95"])
+    return (
+        f"success {success}, collisions {collisions}, timeouts {100 * summary['timeout_rate']:.1f} %, "
+        f"mean ticks {summary['mean_steps']:.0f}"
+    )
+
+
 def evaluate(
     env_id: str,
     controller: str,

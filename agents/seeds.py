@@ -42,3 +42,15 @@ def check_validation_episodes(value: Any) -> int:
     if count > most:
         raise ValueError(f"eval_episodes must be at most {most:,}, the validation seeds, got {count:,}")
     return count
+
+
+def check_validation_scenes(first_seed: int, episodes: int) -> None:
+    """Raise :class:`ValueError` unless the scenes ``first_seed + i``, ``i < episodes``, are all validation scenes.
+
+    A study that compares settings chooses among them, so it must not see the test scenes.
+    """
+    if episodes < 1 or not VALIDATION_SEED <= first_seed <= VALIDATION_END - episodes:
+        raise ValueError(
+            f"the episodes must be >= 1 and their scenes validation ones, seeds in [{VALIDATION_SEED:,}, "
+            f"{VALIDATION_END:,}), got a first seed of {first_seed:,} and {episodes:,} episodes"
+        )

@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 
 import gym_newtonpf  # noqa: F401  (registers the envs)
-from agents.evaluation import format_rate, make_env, run_episode, summarise
+from agents.evaluation import format_outcomes, make_env, score_policy
 from agents.loading import load_agent, read_agent_card
-from agents.seeds import VALIDATION_END, VALIDATION_SEED
+from agents.seeds import check_validation_scenes
 
 
 class EnsemblePolicy:
@@ -83,12 +83,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=910_000, help="the first validation scene (default 910,000)")
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
-    low, high = VALIDATION_SEED, VALIDATION_END
-    if args.episodes < 1 or not low <= args.seed <= high - args.episodes:
-        parser.error(
-            f"--episodes must be >= 1 and the scenes validation ones, seeds in [{low}, {high}), "
-            f"got --seed {args.seed} and --episodes {args.episodes}"
-        )
+    try:
+        check_validation_scenes(args.seed, args.episodes)
+    except ValueError as error:
+        parser.error(f"--seed and --episodes: {error}")
     if len(args.agents) < 2:
         parser.error(f"an ensemble needs two or more --agents, got {len(args.agents)}")
     cards = [read_agent_card(agent) for agent in args.agents]
@@ -106,18 +104,10 @@ def main() -> None:
     policies += [(f"ensemble of {len(models)}, k {slowdown:g}", EnsemblePolicy(models, slowdown)) for slowdown in args.slowdowns]
     result: dict[str, Any] = {"agents": args.agents, "env": env_id, "first_seed": args.seed, "policies": []}
     for name, policy in policies:
-        records = [run_episode(env, policy, args.seed + index) for index in range(args.episodes)]
         # The evaluator's own summary, so that the rates and their 95 % intervals are computed as everywhere else.
-        summary = summarise(env_id, name, args.seed, records)
-        summary["timeout_rate"] = float(np.mean([not (record.success or record.collision) for record in records]))
+        summary = score_policy(env, env_id, name, policy, args.seed, args.episodes)
         result["policies"].append(summary)
-        success = format_rate(summary["success_rate"], summary["success_ci95"])
-        collisions = format_rate(summary["collision_rate"], summary["collision_ci95"])
-        print(
-            f"{name}: success {success}, collisions {collisions}, "
-            f"timeouts {100 * summary['timeout_rate']:.1f} %, mean ticks {summary['mean_steps']:.0f}",
-            flush=True,
-        )
+        print(f"{name}: {format_outcomes(summary)}", flush=True)
     env.close()
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 import gym_newtonpf  # noqa: F401  (registers the envs)
-from agents.evaluation import format_rate, make_env, run_episode, summarise
+from agents.evaluation import format_outcomes, make_env, score_policy
 from agents.loading import load_agent, read_agent_card
-from agents.seeds import VALIDATION_END, VALIDATION_SEED
+from agents.seeds import check_validation_scenes
 
 
 class ScaledPolicy:
@@ -72,12 +72,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=908_000, help="the first validation scene (default 908,000)")
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
-    low, high = VALIDATION_SEED, VALIDATION_END
-    if args.episodes < 1 or not low <= args.seed <= high - args.episodes:
-        parser.error(
-            f"--episodes must be >= 1 and the scenes validation ones, seeds in [{low}, {high}), "
-            f"got --seed {args.seed} and --episodes {args.episodes}"
-        )
+    try:
+        check_validation_scenes(args.seed, args.episodes)
+    except ValueError as error:
+        parser.error(f"--seed and --episodes: {error}")
     card = read_agent_card(args.agent)
     if card.get("env_wrapper") is not None:
         # Through a wrapper (a residual on the expert, end-effector actions) a scaled action is no slower arm.
@@ -87,19 +85,11 @@ def main() -> None:
     _, model = load_agent(args.agent, env)
     result: dict[str, Any] = {"agent": args.agent, "env": env_id, "first_seed": args.seed, "scales": []}
     for scale in args.scales:
-        records = [run_episode(env, ScaledPolicy(model, scale), args.seed + index) for index in range(args.episodes)]
         # The evaluator's own summary, so that the rates and their 95 % intervals are computed as everywhere else.
-        summary = summarise(env_id, f"{args.agent} x {scale}", args.seed, records)
+        summary = score_policy(env, env_id, f"{args.agent} x {scale}", ScaledPolicy(model, scale), args.seed, args.episodes)
         summary["scale"] = scale
-        summary["timeout_rate"] = float(np.mean([not (record.success or record.collision) for record in records]))
         result["scales"].append(summary)
-        success = format_rate(summary["success_rate"], summary["success_ci95"])
-        collisions = format_rate(summary["collision_rate"], summary["collision_ci95"])
-        print(
-            f"scale {scale:.2f}: success {success}, collisions {collisions}, "
-            f"timeouts {100 * summary['timeout_rate']:.1f} %, mean ticks {summary['mean_steps']:.0f}",
-            flush=True,
-        )
+        print(f"scale {scale:.2f}: {format_outcomes(summary)}", flush=True)
     env.close()
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -90,3 +90,26 @@ def test_cli_eval_takes_agents_beside_controllers(tiny_agents: dict[str, Path], 
     with pytest.raises(SystemExit) as exit_info:
         main(["eval", "--env", ENV_ID, "--agent", str(tmp_path / "nothing.zip"), "--quiet"])
     assert exit_info.value.code == 2
+
+
+def test_score_policy_summarises_as_the_evaluator_does_and_counts_the_timeouts() -> None:
+    from agents.evaluation import ZeroPolicy, format_outcomes, make_env, score_policy
+
+    env = make_env("NewtonPF/PlanarReachEasy-v1")
+    # The zero action never moves the arm: every episode runs to the step limit, neither success nor collision.
+    summary = score_policy(env, "NewtonPF/PlanarReachEasy-v1", "zero", ZeroPolicy(env), 900_000, 2)
+    env.close()
+    reference = evaluate("NewtonPF/PlanarReachEasy-v1", "zero", 2, 900_000, progress=False)
+    for key in ("success_rate", "collision_rate", "mean_steps", "mean_return"):
+        assert summary[key] == reference[key], key
+    assert summary["timeout_rate"] == 1.0 and summary["mean_steps"] == env.spec.max_episode_steps
+    assert format_outcomes(summary).startswith("success 0.0% [") and "timeouts 100.0 %" in format_outcomes(summary)
+
+
+def test_check_validation_scenes_refuses_scenes_outside_the_validation_seeds() -> None:
+    from agents.seeds import VALIDATION_END, VALIDATION_SEED, check_validation_scenes
+
+    check_validation_scenes(VALIDATION_SEED, VALIDATION_END - VALIDATION_SEED)  # all of them
+    for first, episodes in ((VALIDATION_SEED - 1, 1), (VALIDATION_END - 10, 11), (2_000_000, 5), (VALIDATION_SEED, 0)):
+        with pytest.raises(ValueError, match=rf"got a first seed of {first:,} and {episodes:,} episodes"):
+            check_validation_scenes(first, episodes)
