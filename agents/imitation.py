@@ -207,10 +207,10 @@ class ImitationConfig:
 class Dataset:
     """Observation-action pairs, growing round by round, with optional per-state extras; saved as one ``.npz``.
 
-    Each quantity is one contiguous array, grown by half again when full (amortised O(1) per added state), so
-    that a fit reads views of it rather than stacking copies: a round of a ``dagger.yml`` run near 1M steps
-    peaked at 3.9 GB this way, at 7.9 GB with per-state arrays stacked for each fit (README, "Training agents").
-    Columns are named as in the saved file: ``actions``
+    Each quantity is one contiguous array, with room for the states to come (:meth:`reserve`; else grown by half
+    again when full, amortised O(1) per added state), so that a fit reads views of it rather than stacking
+    copies: a round of a ``dagger.yml`` run near 1M steps peaked at 3.9 GB this way, at 7.9 GB with per-state
+    arrays stacked for each fit (README, "Training agents"). Columns are named as in the saved file: ``actions``
     ``(N, n)``, ``episode_ids`` ``(N,)``, ``obs_KEY`` per observation key and ``extra_KEY`` per extra (the damper
     loss's ``gaps`` and ``rows``), all float32 but the episode ids.
     """
@@ -228,12 +228,12 @@ class Dataset:
 
     @property
     def actions(self) -> NDArray[np.float32]:
-        """``(N, n)`` the labels (a view: do not write to it)."""
+        """``(N, n)`` the labels (a read-only view)."""
         return self._column("actions")
 
     @property
     def episode_ids(self) -> NDArray[np.int64]:
-        """``(N,)`` the episode each pair comes from (a view: do not write to it)."""
+        """``(N,)`` the episode each pair comes from (a read-only view)."""
         return self._column("episode_ids")
 
     def _column(self, name: str) -> NDArray[Any]:
