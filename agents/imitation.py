@@ -504,7 +504,7 @@ class DamperLoss:
 
 def heldout_mask(dataset: Dataset, demo_episodes: int) -> NDArray[np.bool_]:
     """``(N,)`` which pairs are held out: those of the first :data:`HELDOUT_SHARE` of the expert's ``demo_episodes``."""
-    return np.array(dataset.episode_ids) < max(1, round(HELDOUT_SHARE * demo_episodes))
+    return dataset.episode_ids < max(1, round(HELDOUT_SHARE * demo_episodes))
 
 
 def make_damper_loss(
