@@ -4,9 +4,10 @@ Written here, small, rather than taken from the ``imitation`` package (the usual
 home of BC and DAgger for SB3): it pins gymnasium 0.29 and stable-baselines3 2.2,
 and this project is on gymnasium 1.x and SB3 2.3 or later.
 
-**The learner** is SB3 PPO's ``MultiInputPolicy``, fitted by least squares of its
-mean action to the expert's action (both in the env's [-1, 1] units; SB3 clips
-the acted action to that box). It is saved as a PPO model zip, so that
+**The learner** is SB3 PPO's ``MultiInputPolicy`` (or, with ``policy: BarrierPolicy``,
+:class:`agents.barrier_policy.BarrierPolicy`, whose mean action has a learned push away
+from each link's nearest gap), fitted by least squares of its mean action to the
+expert's action (both in the env's [-1, 1] units; SB3 clips the acted action to that box). It is saved as a PPO model zip, so that
 :func:`agents.loading.load_agent`, ``newtonpf eval --agent`` and PPO fine-tuning
 take it as it is.
 
@@ -103,6 +104,9 @@ HELDOUT_SHARE = 0.1
 #: The controllers that may label. Not momentum: its step carries a velocity built from its own earlier steps, which
 #: the learner did not take, so its label at a visited state would not be a function of what the expert knows there.
 LABELLING_METHODS = ("newton", "gradient")
+#: The learner's policy classes: SB3's, or :class:`agents.barrier_policy.BarrierPolicy` (a learned push away from
+#: each link's nearest gap; the observation must carry ``gap_rows``).
+LEARNER_POLICIES = ("MultiInputPolicy", "BarrierPolicy")
 
 
 @dataclass(frozen=True)
@@ -116,7 +120,8 @@ class ImitationConfig:
         epochs: Passes over the data set per fit.
         batch_size: Pairs per gradient step.
         learning_rate: Adam's step size.
-        policy_kwargs: SB3 ``policy_kwargs`` of the PPO ``MultiInputPolicy`` (a zoo-style string or a dict).
+        policy: The learner's policy class, one of :data:`LEARNER_POLICIES`.
+        policy_kwargs: SB3 ``policy_kwargs`` of the learner's PPO policy (a zoo-style string or a dict).
         expert_lookahead: The labelling expert's waypoints (0: reactive).
         expert_gains: The labelling expert's gains (``"margin"`` or ``"paper"``).
         expert_method: The labelling expert's controller, one of :data:`LABELLING_METHODS`: ``"newton"`` (the
@@ -139,6 +144,7 @@ class ImitationConfig:
     epochs: int
     batch_size: int = 256
     learning_rate: float = 1e-3
+    policy: str = "MultiInputPolicy"
     policy_kwargs: Any = "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-2.0)"
     expert_lookahead: int = DEFAULT_LOOKAHEAD
     expert_gains: str = DEFAULT_GAINS
@@ -153,7 +159,6 @@ class ImitationConfig:
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
         entry = dict(entry)
-        entry.pop("policy", None)
         known = set(cls.__dataclass_fields__)
         unknown = sorted(set(entry) - known)
         if unknown:
@@ -187,6 +192,8 @@ class ImitationConfig:
         check_positive_int("epochs", config.epochs)
         check_positive_int("batch_size", config.batch_size)
         check_positive_int("expert_lookahead", config.expert_lookahead, minimum=0)
+        if config.policy not in LEARNER_POLICIES:
+            raise ValueError(f"policy must be one of {', '.join(LEARNER_POLICIES)}, got {config.policy!r}")
         if config.expert_method not in LABELLING_METHODS:
             raise ValueError(f"expert_method must be one of {', '.join(LABELLING_METHODS)}, got {config.expert_method!r}")
         if not config.safety_weight >= 0.0:
@@ -595,7 +602,12 @@ def _new_model(env: gym.Env[Any, Any], config: ImitationConfig, seed: int) -> An
     from agents.zoo_config import _evaluate
 
     kwargs = _evaluate("policy_kwargs", config.policy_kwargs) if isinstance(config.policy_kwargs, str) else config.policy_kwargs
-    return PPO("MultiInputPolicy", env, policy_kwargs=kwargs, seed=seed, device="cpu", verbose=0)
+    policy: Any = config.policy
+    if policy == "BarrierPolicy":
+        from agents.barrier_policy import BarrierPolicy
+
+        policy = BarrierPolicy
+    return PPO(policy, env, policy_kwargs=kwargs, seed=seed, device="cpu", verbose=0)
 
 
 def _pairs_to_come(steps_left: int, env: gym.Env[Any, Any]) -> int:
