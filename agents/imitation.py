@@ -88,7 +88,14 @@ from tqdm.auto import tqdm
 
 from agents.loading import write_agent_card
 from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
-from agents.training import _write_json, make_training_env, open_run_folder, save_model, validation_record
+from agents.training import (
+    _write_json,
+    make_training_env,
+    open_run_folder,
+    save_model,
+    validation_record,
+    validation_score,
+)
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
 from controllers.damper import compute_gap_rows
@@ -132,6 +139,10 @@ class ImitationConfig:
         safety_weight: :math:`w \ge 0` of the damper loss (module docstring); 0 fits the actions alone.
         safety_loss: The damper loss's form, ``"scale"`` (:math:`(1 - s_i)^2`) or ``"hinge"`` (module docstring).
         safety_distance: :math:`d_s \ge 0` [m] of the damper loss's bound.
+        proximity_weight: :math:`\alpha \ge 0` of the action loss's proximity weighting: each pair's squared error
+            counts :math:`1 + \alpha \max(0, 1 - c_{min} / d_p)` times, :math:`c_{min}` the state's smallest gap;
+            0 weighs every pair alike. Needs the damper loss's stored gaps (``safety_weight`` > 0).
+        proximity_distance: :math:`d_p > 0` [m] of that weighting.
         max_grad_norm: Each gradient step's largest norm (> 0; ``torch.nn.utils.clip_grad_norm_``), or ``None``
             to leave the steps unclipped. The hinge loss has heavy tails: in a pass of ``dagger.yml``'s fit the
             largest gradient is 50 to 250 times the median (``studies/fit_gradients.py``), and Adam turns such a
@@ -154,6 +165,8 @@ class ImitationConfig:
     safety_weight: float = 0.0
     safety_loss: str = "scale"
     safety_distance: float = 0.0
+    proximity_weight: float = 0.0
+    proximity_distance: float = 0.02
     max_grad_norm: float | None = None
 
     @classmethod
@@ -167,7 +180,13 @@ class ImitationConfig:
             if key in entry:
                 entry[key] = int(float(entry[key]))
         # The numeric keys, their valid ranges, and whether null is valid (max_grad_norm's: unclipped).
-        numeric = (("safety_weight", ">= 0", False), ("safety_distance", ">= 0", False), ("max_grad_norm", "> 0 or null", True))
+        numeric = (
+            ("safety_weight", ">= 0", False),
+            ("safety_distance", ">= 0", False),
+            ("proximity_weight", ">= 0", False),
+            ("proximity_distance", "> 0", False),
+            ("max_grad_norm", "> 0 or null", True),
+        )
         for key, bound, nullable in numeric:
             if key in entry and not (nullable and entry[key] is None):
                 if isinstance(entry[key], bool):
@@ -200,6 +219,12 @@ class ImitationConfig:
             raise ValueError(f"safety_weight must be >= 0, got {config.safety_weight}")
         if not config.safety_distance >= 0.0:
             raise ValueError(f"safety_distance must be >= 0, got {config.safety_distance}")
+        if not 0.0 <= config.proximity_weight < float("inf"):
+            raise ValueError(f"proximity_weight must be a finite number >= 0, got {config.proximity_weight}")
+        if not 0.0 < config.proximity_distance < float("inf"):
+            raise ValueError(f"proximity_distance must be a finite number > 0 [m], got {config.proximity_distance}")
+        if config.proximity_weight > 0.0 and config.safety_weight <= 0.0:
+            raise ValueError("proximity_weight needs the damper loss's stored gaps: set safety_weight > 0")
         if config.max_grad_norm is not None and not 0.0 < config.max_grad_norm < float("inf"):
             raise ValueError(f"max_grad_norm must be a finite number > 0 or null, got {config.max_grad_norm}")
         if config.safety_loss not in DAMPER_LOSS_FORMS:
@@ -424,8 +449,12 @@ def fit(
     damper: DamperLoss | None = None,
     max_grad_norm: float | None = None,
     grad_norms: list[float] | None = None,
+    weights: NDArray[np.float32] | None = None,
 ) -> float:
     """``epochs`` passes of least squares of the policy's mean action on ``actions``, plus ``damper``'s loss if given.
+
+    ``weights`` ``(N,)`` weighs each pair's squared error (a weighted mean over the batch; ``None``: all alike,
+    :func:`proximity_weights`).
 
     Each step's gradient is scaled down to norm ``max_grad_norm`` where it is longer (``None``: never). A list given
     as ``grad_norms`` gets each step's gradient norm before that (``studies/fit_gradients.py``).
@@ -442,6 +471,7 @@ def fit(
     tensors = {key: _shared_tensor(value) for key, value in observations.items()}
     if damper is not None:
         gaps_all, rows_all = _shared_tensor(damper.gaps), _shared_tensor(damper.rows)
+    weights_all = None if weights is None else torch.as_tensor(weights)
     loss_sum, batches = 0.0, 0
     for _ in range(epochs):
         order = torch.as_tensor(generator.permutation(len(actions)))
@@ -449,7 +479,11 @@ def fit(
         for start in range(0, len(actions), batch_size):
             index = order[start : start + batch_size]
             mean = _policy_mean(policy, {key: value[index] for key, value in tensors.items()})
-            loss = torch.nn.functional.mse_loss(mean, target_all[index])
+            if weights_all is None:
+                loss = torch.nn.functional.mse_loss(mean, target_all[index])
+            else:
+                weight = weights_all[index]
+                loss = (weight * ((mean - target_all[index]) ** 2).mean(dim=1)).sum() / weight.sum()
             if damper is not None:
                 loss = loss + damper.weight * damper.penalty(mean, gaps_all[index], rows_all[index])
             optimizer.zero_grad()
@@ -507,6 +541,17 @@ class DamperLoss:
         """Mean over the batch and the links of the squared :meth:`excess` (torch)."""
         excess = self.excess(mean, gaps, rows)
         return (excess * excess).mean()
+
+
+def proximity_weights(gaps: NDArray[np.float32], weight: float, distance: float) -> NDArray[np.float32] | None:
+    r"""``(N,)`` each pair's weight :math:`1 + \alpha \max(0, 1 - c_{min} / d_p)` from its ``(N, n)`` link ``gaps`` [m].
+
+    ``None`` where ``weight`` (:math:`\alpha`) is 0. ``distance`` is :math:`d_p` [m] (:class:`ImitationConfig`).
+    """
+    if weight <= 0.0:
+        return None
+    nearest = gaps.min(axis=1)
+    return (1.0 + weight * np.clip(1.0 - nearest / distance, 0.0, None)).astype(np.float32)
 
 
 def heldout_mask(dataset: Dataset, demo_episodes: int) -> NDArray[np.bool_]:
@@ -653,6 +698,7 @@ def _fit_round(
         spec.seed + state["rounds"],
         damper,
         config.max_grad_norm,
+        weights=None if damper is None else proximity_weights(damper.gaps, config.proximity_weight, config.proximity_distance),
     )
     held_obs, held_actions = dataset.arrays(heldout)
     return {
@@ -771,8 +817,8 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
                     f"held-out rmse {record['heldout_action_rmse']:.3f}, validation success {record['success_rate']:.2f}, "
                     f"collisions {record['collision_rate']:.2f}"
                 )
-            best = max(metrics[:-1], key=_score) if len(metrics) > 1 else None
-            if best is None or _score(record) > _score(best):
+            best = max(metrics[:-1], key=validation_score) if len(metrics) > 1 else None
+            if best is None or validation_score(record) > validation_score(best):
                 save_model(model, out / "best_model.zip")
             save_model(model, checkpoint / "model.zip")
             torch.save(optimizer.state_dict(), optimizer_path.with_suffix(".partial"))
@@ -792,9 +838,5 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
         "model": str(out / "model.zip"),
         "best_model": str(out / "best_model.zip"),
         "final": metrics[-1] if metrics else None,
-        "best": max(metrics, key=_score) if metrics else None,
+        "best": max(metrics, key=validation_score) if metrics else None,
     }
-
-
-def _score(record: dict[str, Any]) -> tuple[float, float]:
-    return (record["success_rate"], -record["collision_rate"])

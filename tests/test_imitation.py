@@ -25,6 +25,7 @@ from agents.imitation import (
     collect,
     fit,
     on_policy_rmse,
+    proximity_weights,
     train_imitation,
 )
 from agents.loading import load_agent
@@ -51,6 +52,8 @@ def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: s
     entry: dict[str, object] = {"n_timesteps": 900, "epochs": 2, "safety_weight": safety_weight}
     if algo == "dagger":
         entry.update(demo_timesteps=500, round_timesteps=200)
+    if safety_weight:
+        entry["proximity_weight"] = 1.0  # the fit's weighted action loss too
     config = write_config(tmp_path, algo, **entry)
     result = train_imitation(ImitationSpec(algo, ENV_ID, 0, tmp_path / "run", config=config, eval_episodes=2), progress=False)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
@@ -240,6 +243,35 @@ def test_max_grad_norm_bounds_every_step_of_the_fit() -> None:
         steps[bound] = float(torch.linalg.vector_norm(after - before))
     assert steps[None] > 1e-2  # the unclipped gradient is far longer than the bound ...
     assert steps[1e-3] == pytest.approx(1e-3, rel=1e-3)  # ... so the clipped step has exactly the bound's length
+    env.close()
+
+
+def test_proximity_weights_favour_the_pairs_near_obstacles_in_the_fit() -> None:
+    import torch
+
+    gaps = np.array([[0.0, 1e3], [0.01, 0.5], [0.02, 0.03], [1e3, 1e3]], dtype=np.float32)
+    weights = proximity_weights(gaps, 9.0, 0.02)
+    assert weights is not None
+    np.testing.assert_allclose(weights, [10.0, 5.5, 1.0, 1.0])  # 1 + 9 max(0, 1 - smallest gap / 2 cm)
+    assert proximity_weights(gaps, 0.0, 0.02) is None
+    env = make_training_env(ENV_ID, {}, None, False)
+    observation, _ = env.reset(seed=VALIDATION_SEED)
+    # One state, labelled +0.5 on every joint in half of its copies and -0.5 in the other half: least squares fits
+    # the labels' mean under the weights, 0 alike and (9 x 0.5 - 0.5) / 10 = 0.4 with weights 9 and 1.
+    observations = {key: np.repeat(value[None], 256, axis=0) for key, value in observation.items()}
+    actions = np.where(np.arange(256)[:, None] < 128, 0.5, -0.5).astype(np.float32) * np.ones((1, 15), np.float32)
+    for pair_weights, expected in ((None, 0.0), (np.where(np.arange(256) < 128, 9.0, 1.0).astype(np.float32), 0.4)):
+        model = _new_model(env, ImitationConfig(10, 10, 0, 1, policy_kwargs=SMALL_NET), 0)
+        optimizer = torch.optim.Adam(model.policy.parameters(), lr=1e-2)
+        fit(model, optimizer, observations, actions, 60, 64, 0, weights=pair_weights)
+        predicted, _ = model.predict(observation, deterministic=True)
+        np.testing.assert_allclose(predicted, expected, atol=0.03)
+    with pytest.raises(ValueError, match=r"proximity_weight needs the damper loss's stored gaps: set safety_weight > 0"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "proximity_weight": 1}, "bc")
+    with pytest.raises(ValueError, match=r"proximity_distance must be a finite number > 0 \[m\], got 0\.0"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_weight": 1, "proximity_distance": 0}, "bc")
+    with pytest.raises(ValueError, match=r"proximity_weight must be a finite number >= 0, got -1\.0"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_weight": 1, "proximity_weight": -1}, "bc")
     env.close()
 
 
