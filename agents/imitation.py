@@ -7,9 +7,9 @@ and this project is on gymnasium 1.x and SB3 2.3 or later.
 **The learner** is SB3 PPO's ``MultiInputPolicy`` (or, with ``policy: BarrierPolicy``,
 :class:`agents.barrier_policy.BarrierPolicy`, whose mean action has a learned push away
 from each link's nearest gap), fitted by least squares of its mean action to the
-expert's action (both in the env's [-1, 1] units; SB3 clips the acted action to that box). It is saved as a PPO model zip, so that
-:func:`agents.loading.load_agent`, ``newtonpf eval --agent`` and PPO fine-tuning
-take it as it is.
+expert's action (both in the env's [-1, 1] units; SB3 clips the acted action to that
+box). It is saved as a PPO model zip, so that :func:`agents.loading.load_agent`,
+``newtonpf eval --agent`` and PPO fine-tuning take it as it is.
 
 **BC** runs the expert for ``n_timesteps`` env steps of training scenes and fits
 the learner to its (observation, action) pairs for ``epochs`` passes. **DAgger**

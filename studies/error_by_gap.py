@@ -10,7 +10,7 @@ the model's action clipped as SB3 acts it), the labels' own RMS, and the extra c
 the error makes in one tick: :math:`r^\\top \\Delta q_{max} (\\hat a - a)` [mm] for that link's gap row
 :math:`r` (mean and p90; positive closes the gap faster than the expert would). The run must have stored its
 gaps (``safety_weight`` > 0). The checkpoint is read, never written. A study, not a test: on the 177,764 pairs
-a 1M-step ``dagger.yml`` run gained after its best model (seed 1), it takes about 1 min on one core.
+a 1M-step ``dagger.yml`` run gained after its best model (seed 1), it took 35 s on one core of the 2-core CI machine.
 """
 
 from __future__ import annotations

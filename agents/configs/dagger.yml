@@ -7,9 +7,9 @@
 # grows with the push, at weight 100 and asking for the safety filter's 5 mm bound: at 500,000 steps 45.3 % with
 # 33.1 % collisions on those scenes, against 42.7 % and 43.5 % for the scale form at weight 10 (README, imitation).
 # pretrained:dagger-medium is this recipe run to --steps 1000000 (its card; seeds 1 and 2 reached 52.5 and 57.5 %,
-# README, imitation). max_grad_norm: 1.0 steadied the fit but did not lower the collisions, and policy: BarrierPolicy (a
-# learned push away from each gap) and proximity_weight (10 or 30) lost success or collided more. The other levels share the entry
-# untried: it was measured on medium only.
+# README, imitation). max_grad_norm: 1.0 steadied the fit but did not lower the collisions; policy: BarrierPolicy (a
+# learned push away from each gap) and proximity_weight (10 or 30) lost success or collided more. The other levels
+# share the entry untried: it was measured on medium only.
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
   n_timesteps: !!float 5e5
