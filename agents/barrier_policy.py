@@ -89,6 +89,10 @@ class BarrierPolicy(MultiInputActorCriticPolicy):
         strength = torch.nn.functional.softplus(self.push_net(latent_pi))
         return torch.einsum("bi,bij->bj", strength, directions)
 
+    def _get_action_dist_from_latent(self, latent_pi: torch.Tensor) -> Distribution:
+        # SB3's three callers are overridden below; a new one would skip the push, so it must fail loudly instead.
+        raise NotImplementedError("BarrierPolicy's action distribution needs the observation's gap_rows: use _distribution")
+
     def _distribution(self, latent_pi: torch.Tensor, observation: dict[str, torch.Tensor]) -> Distribution:
         mean = self.action_net(latent_pi) - self.push(latent_pi, observation)
         return self.action_dist.proba_distribution(mean, self.log_std)

@@ -140,7 +140,7 @@ class ImitationConfig:
         safety_loss: The damper loss's form, ``"scale"`` (:math:`(1 - s_i)^2`) or ``"hinge"`` (module docstring).
         safety_distance: :math:`d_s \ge 0` [m] of the damper loss's bound.
         proximity_weight: :math:`\alpha \ge 0` of the action loss's proximity weighting: each pair's squared error
-            counts :math:`1 + \alpha \max(0, 1 - c_{min} / d_p)` times, :math:`c_{min}` the state's smallest gap;
+            counts :math:`1 + \alpha \min(1, \max(0, 1 - c_{min} / d_p))` times, :math:`c_{min}` the state's smallest gap;
             0 weighs every pair alike. Needs the damper loss's stored gaps (``safety_weight`` > 0).
         proximity_distance: :math:`d_p > 0` [m] of that weighting.
         max_grad_norm: Each gradient step's largest norm (> 0; ``torch.nn.utils.clip_grad_norm_``), or ``None``
@@ -224,7 +224,15 @@ class ImitationConfig:
         if not 0.0 < config.proximity_distance < float("inf"):
             raise ValueError(f"proximity_distance must be a finite number > 0 [m], got {config.proximity_distance}")
         if config.proximity_weight > 0.0 and config.safety_weight <= 0.0:
-            raise ValueError("proximity_weight needs the damper loss's stored gaps: set safety_weight > 0")
+            raise ValueError(
+                f"proximity_weight {config.proximity_weight} needs the damper loss's stored gaps: safety_weight must be "
+                f"> 0, got {config.safety_weight}"
+            )
+        if config.policy == "BarrierPolicy" and not (config.env_kwargs or {}).get("gap_rows"):
+            raise ValueError(
+                "policy BarrierPolicy reads the gap_rows observation: env_kwargs must set gap_rows: true, "
+                f"got {config.env_kwargs!r}"
+            )
         if config.max_grad_norm is not None and not 0.0 < config.max_grad_norm < float("inf"):
             raise ValueError(f"max_grad_norm must be a finite number > 0 or null, got {config.max_grad_norm}")
         if config.safety_loss not in DAMPER_LOSS_FORMS:
@@ -471,6 +479,8 @@ def fit(
     tensors = {key: _shared_tensor(value) for key, value in observations.items()}
     if damper is not None:
         gaps_all, rows_all = _shared_tensor(damper.gaps), _shared_tensor(damper.rows)
+    if weights is not None and len(weights) != len(actions):
+        raise ValueError(f"weights must give one weight per pair: {len(weights)} weights for {len(actions)} pairs")
     weights_all = None if weights is None else torch.as_tensor(weights)
     loss_sum, batches = 0.0, 0
     for _ in range(epochs):
@@ -544,14 +554,15 @@ class DamperLoss:
 
 
 def proximity_weights(gaps: NDArray[np.float32], weight: float, distance: float) -> NDArray[np.float32] | None:
-    r"""``(N,)`` each pair's weight :math:`1 + \alpha \max(0, 1 - c_{min} / d_p)` from its ``(N, n)`` link ``gaps`` [m].
+    r"""``(N,)`` each pair's weight :math:`1 + \alpha \min(1, \max(0, 1 - c_{min} / d_p))` from its ``(N, n)`` link ``gaps`` [m].
 
     ``None`` where ``weight`` (:math:`\alpha`) is 0. ``distance`` is :math:`d_p` [m] (:class:`ImitationConfig`).
     """
     if weight <= 0.0:
         return None
     nearest = gaps.min(axis=1)
-    return (1.0 + weight * np.clip(1.0 - nearest / distance, 0.0, None)).astype(np.float32)
+    # Clipped at 1 too: a gap below 0 (a link inside an obstacle) weighs as much as contact, not more.
+    return (1.0 + weight * np.clip(1.0 - nearest / distance, 0.0, 1.0)).astype(np.float32)
 
 
 def heldout_mask(dataset: Dataset, demo_episodes: int) -> NDArray[np.bool_]:

@@ -76,8 +76,9 @@ def main() -> None:
     print(f"{args.run}: the best model ({best['timesteps']:,} steps) on the {len(labels):,} pairs its run gained after it")
     print("smallest gap [mm]  share %  action RMS  labels' RMS  extra closing of the nearest gap [mm]: mean  p90")
     table = []
-    for low, high in zip(args.bins, [*args.bins[1:], float("inf")], strict=True):
-        inside = (smallest >= low) & (smallest < high)
+    for index, (low, high) in enumerate(zip(args.bins, [*args.bins[1:], float("inf")], strict=True)):
+        # The first bin also takes any gap below 0 (a link inside an obstacle), so that no pair is left out.
+        inside = (smallest >= (low if index else -np.inf)) & (smallest < high)
         if not inside.any():
             continue
         row = {

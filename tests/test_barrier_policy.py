@@ -65,6 +65,8 @@ def test_the_push_turns_the_mean_action_away_from_each_gap_and_vanishes_without_
         # forward, evaluate_actions and predict agree with get_distribution's mean.
         actions, _, log_prob = policy(observation, deterministic=True)
         torch.testing.assert_close(actions, mean)
+        predicted, _ = policy.predict({key: value.numpy() for key, value in observation.items()}, deterministic=True)
+        np.testing.assert_allclose(predicted, np.clip(mean.numpy(), -1.0, 1.0), rtol=1e-6, atol=1e-7)
         _, evaluated, _ = policy.evaluate_actions(observation, actions)
         torch.testing.assert_close(evaluated, log_prob)
     env.close()
@@ -75,15 +77,19 @@ def test_the_push_heads_get_the_damper_losss_gradient() -> None:
     policy = new_model(env).policy  # type: ignore[attr-defined]
     observation = observed_near_obstacles(env)
     rows = observation["gap_rows"].reshape(1, 15, 15)
-    mean = policy.get_distribution(observation).distribution.mean
-    # The summed closing of every gap: raising any link's push must lower it.
-    closing = torch.einsum("bij,bj->", rows, mean)
-    closing.backward()
-    bias_gradient = policy.push_net.bias.grad.numpy()
-    in_range = np.linalg.norm(rows[0].numpy(), axis=1) > 1e-3
-    assert np.all(bias_gradient[~in_range] == 0.0)
-    # Each link's term lowers its own closing; others' rows may point elsewhere, so the sum is what is certain.
-    assert bias_gradient[in_range].sum() < 0.0
+    in_range = np.flatnonzero(np.linalg.norm(rows[0].numpy(), axis=1) > 1e-3)
+    for link in range(15):
+        policy.zero_grad()
+        mean = policy.get_distribution(observation).distribution.mean
+        # Link i's closing r_i . mean: its own push bias lowers it at the rate softplus'(b_i) |r_i|.
+        closing = rows[0, link] @ mean[0]
+        closing.backward()
+        gradient = policy.push_net.bias.grad.numpy()
+        if link in in_range:
+            expected = -torch.sigmoid(policy.push_net.bias[link]).item() * float(torch.linalg.vector_norm(rows[0, link]))
+            assert gradient[link] == pytest.approx(expected, rel=1e-4)
+        else:
+            assert gradient[link] == 0.0  # no obstacle in range: no push, no gradient
     env.close()
 
 
@@ -94,6 +100,11 @@ def test_the_barrier_policy_refuses_an_observation_without_gap_rows() -> None:
     env.close()
     with pytest.raises(ValueError, match=r"policy must be one of MultiInputPolicy, BarrierPolicy, got 'CnnPolicy'"):
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "policy": "CnnPolicy"}, "bc")
+    # Refused by the config already, before a run folder is made.
+    with pytest.raises(
+        ValueError, match=r"policy BarrierPolicy reads the gap_rows observation: env_kwargs must set gap_rows: true, got None"
+    ):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "policy": "BarrierPolicy"}, "bc")
 
 
 def test_smoke_dagger_trains_a_barrier_policy_that_ppo_saves_loads_and_fine_tunes(tmp_path: Path) -> None:
@@ -120,6 +131,8 @@ def test_smoke_dagger_trains_a_barrier_policy_that_ppo_saves_loads_and_fine_tune
     model.save(tmp_path / "again.zip")
     _, again = load_agent(str(tmp_path / "again.zip"), env)
     np.testing.assert_array_equal(again.predict(observation, deterministic=True)[0], before)
-    model.learn(64)  # PPO trains it as it is
+    weights = model.policy.push_net.weight.detach().clone()
+    model.learn(64)  # PPO trains it as it is, the push head included
+    assert not torch.equal(model.policy.push_net.weight.detach(), weights)
     assert model.predict(observation, deterministic=True)[0].shape == (15,)
     env.close()

@@ -249,10 +249,11 @@ def test_max_grad_norm_bounds_every_step_of_the_fit() -> None:
 def test_proximity_weights_favour_the_pairs_near_obstacles_in_the_fit() -> None:
     import torch
 
-    gaps = np.array([[0.0, 1e3], [0.01, 0.5], [0.02, 0.03], [1e3, 1e3]], dtype=np.float32)
+    gaps = np.array([[0.0, 1e3], [0.01, 0.5], [0.02, 0.03], [1e3, 1e3], [-0.01, 0.5]], dtype=np.float32)
     weights = proximity_weights(gaps, 9.0, 0.02)
     assert weights is not None
-    np.testing.assert_allclose(weights, [10.0, 5.5, 1.0, 1.0])  # 1 + 9 max(0, 1 - smallest gap / 2 cm)
+    # 1 + 9 min(1, max(0, 1 - smallest gap / 2 cm)): a link inside an obstacle counts as at contact.
+    np.testing.assert_allclose(weights, [10.0, 5.5, 1.0, 1.0, 10.0])
     assert proximity_weights(gaps, 0.0, 0.02) is None
     env = make_training_env(ENV_ID, {}, None, False)
     observation, _ = env.reset(seed=VALIDATION_SEED)
@@ -266,7 +267,11 @@ def test_proximity_weights_favour_the_pairs_near_obstacles_in_the_fit() -> None:
         fit(model, optimizer, observations, actions, 60, 64, 0, weights=pair_weights)
         predicted, _ = model.predict(observation, deterministic=True)
         np.testing.assert_allclose(predicted, expected, atol=0.03)
-    with pytest.raises(ValueError, match=r"proximity_weight needs the damper loss's stored gaps: set safety_weight > 0"):
+    with pytest.raises(ValueError, match=r"weights must give one weight per pair: 3 weights for 256 pairs"):
+        fit(model, optimizer, observations, actions, 1, 64, 0, weights=np.ones(3, np.float32))
+    with pytest.raises(
+        ValueError, match=r"proximity_weight 1\.0 needs the damper loss's stored gaps: safety_weight must be > 0, got 0\.0"
+    ):
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "proximity_weight": 1}, "bc")
     with pytest.raises(ValueError, match=r"proximity_distance must be a finite number > 0 \[m\], got 0\.0"):
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "safety_weight": 1, "proximity_distance": 0}, "bc")
