@@ -58,6 +58,14 @@ push; ``safety_distance`` :math:`d_s` [m] (0 by default) lets it ask for the
 safety filter's stricter bound, which the expert's labels may then pay where
 they close a gap within :math:`d_s` of that bound.
 
+**The expert taking over** (``takeover_distance`` :math:`d_t`, DAgger only). Plain DAgger's learner ends an
+episode at its first collision, so the states just past a near miss, where a safe learner must recover, are
+never visited. With :math:`d_t \ge 0` [m] the expert acts instead of the learner on every tick where the
+learner's action would close some link's gap faster than the damper allows with the bound :math:`d_t`,
+:math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d_t, 0)`, and the learner takes back the next tick; every
+state is labelled as before. It is the gate of HG-DAgger (Kelly et al., 2019), with the damper's test for the
+human's judgement. Only the collection uses it: validation and evaluation run the learner alone.
+
 **Model selection** uses the validation scenes after every round
 (``best_model.zip``); the data come from training scenes, drawn from
 :data:`~agents.seeds.TRAINING_SEEDS` by a generator seeded with the run seed.
@@ -147,6 +155,8 @@ class ImitationConfig:
             to leave the steps unclipped. The hinge loss has heavy tails: in a pass of ``dagger.yml``'s fit the
             largest gradient is 50 to 250 times the median (``studies/fit_gradients.py``), and Adam turns such a
             spike into a step of up to about :math:`3\,\alpha` in every weight at once.
+        takeover_distance: :math:`d_t \ge 0` [m] of the expert's takeover in DAgger's learner rounds (module
+            docstring), or ``None`` (the default) for the learner alone.
     """
 
     n_timesteps: int
@@ -168,6 +178,7 @@ class ImitationConfig:
     proximity_weight: float = 0.0
     proximity_distance: float = 0.02
     max_grad_norm: float | None = None
+    takeover_distance: float | None = None
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
@@ -186,6 +197,7 @@ class ImitationConfig:
             ("proximity_weight", ">= 0", False),
             ("proximity_distance", "> 0", False),
             ("max_grad_norm", "> 0 or null", True),
+            ("takeover_distance", ">= 0 or null", True),
         )
         for key, bound, nullable in numeric:
             if key in entry and not (nullable and entry[key] is None):
@@ -235,6 +247,11 @@ class ImitationConfig:
             )
         if config.max_grad_norm is not None and not 0.0 < config.max_grad_norm < float("inf"):
             raise ValueError(f"max_grad_norm must be a finite number > 0 or null, got {config.max_grad_norm}")
+        if config.takeover_distance is not None:
+            if not 0.0 <= config.takeover_distance < float("inf"):
+                raise ValueError(f"takeover_distance must be a finite number >= 0 [m] or null, got {config.takeover_distance}")
+            if algo != "dagger":
+                raise ValueError(f"takeover_distance {config.takeover_distance} gates DAgger's learner rounds; {algo} has none")
         if config.safety_loss not in DAMPER_LOSS_FORMS:
             raise ValueError(f"safety_loss must be one of {', '.join(DAMPER_LOSS_FORMS)}, got {config.safety_loss!r}")
         if algo == "dagger":
@@ -392,26 +409,34 @@ def collect(
     first_episode: int,
     progress: Any = None,
     gap_rows: bool = False,
-) -> tuple[int, int]:
+    takeover: float | None = None,
+) -> tuple[int, int, int]:
     """Episodes from ``seeds`` until ``budget`` env steps: ``learner`` acts (the expert if ``None``), the expert labels.
 
     With ``gap_rows``, every state also stores its ``gaps`` and ``rows``
-    (:func:`~controllers.damper.compute_gap_rows` at the observed configuration), for the damper loss.
+    (:func:`~controllers.damper.compute_gap_rows` at the observed configuration), for the damper loss. With a
+    ``takeover`` distance :math:`d_t` [m], the expert acts wherever the learner's action would break the damper's
+    bound with :math:`d_t` (module docstring).
 
     Returns:
-        The env steps taken and the episodes run (the last episode finishes even past the budget).
+        The env steps taken, the episodes run (the last episode finishes even past the budget), and the steps the
+        expert took over from the learner.
     """
     base: Any = env.unwrapped
-    steps = episodes = 0
+    steps = episodes = taken = 0
     while steps < budget:
         observation, _ = env.reset(seed=int(next(seeds)))
         while True:
             label, _ = labeller.predict(observation)
             action = label if learner is None else learner.predict(observation, deterministic=True)[0]
             extras = None
-            if gap_rows:
+            gated = takeover is not None and learner is not None
+            if gap_rows or gated:
                 gaps, rows = compute_gap_rows(base.field, base.joint_angles)
-                extras = {"gaps": np.minimum(gaps, NO_OBSTACLE_GAP), "rows": rows}
+                extras = {"gaps": np.minimum(gaps, NO_OBSTACLE_GAP), "rows": rows} if gap_rows else None
+                if gated and breaks_bound(action, gaps, rows, base.max_joint_step, float(takeover)):  # type: ignore[arg-type]
+                    action = label
+                    taken += 1
             dataset.add(observation, label, first_episode + episodes, extras)
             observation, _, terminated, truncated, _ = env.step(np.asarray(action, dtype=np.float32))
             steps += 1
@@ -420,7 +445,21 @@ def collect(
             if terminated or truncated:
                 break
         episodes += 1
-    return steps, episodes
+    return steps, episodes, taken
+
+
+def breaks_bound(
+    action: NDArray[np.float32], gaps: NDArray[np.float64], rows: NDArray[np.float64], max_joint_step: float, distance: float
+) -> bool:
+    r"""Whether the ``(n,)`` ``action`` closes some link's gap faster than the damper allows with the bound ``distance``.
+
+    That is :math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d, 0)` for some link :math:`i`, with the
+    ``(n,)`` ``gaps`` :math:`c_i` [m] and ``(n, n)`` ``rows`` :math:`r_i` [m/rad] of
+    :func:`~controllers.damper.compute_gap_rows`, :math:`\hat a` the action clipped to [-1, 1] as SB3 acts it,
+    ``max_joint_step`` :math:`\Delta q_{max}` [rad] and :math:`\eta` = :data:`~gym_newtonpf.expert.DAMPER_FRACTION`.
+    """
+    closing = rows @ (np.clip(np.asarray(action, np.float64), -1.0, 1.0) * max_joint_step)
+    return bool(np.any(closing > DAMPER_FRACTION * np.maximum(gaps - distance, 0.0)))
 
 
 def _training_seeds(seed: int) -> Any:
@@ -716,6 +755,8 @@ def _fit_round(
         "round": state["rounds"],
         "timesteps": state["steps"],
         "pairs": int((~heldout).sum()),
+        # The expert's ticks in the round just collected (takeover_distance); 0 for the learner alone.
+        "taken_over_steps": state.get("taken_over", 0),
         "train_loss": loss,
         "heldout_action_rmse": action_rmse(model, held_obs, held_actions),
         **validation_record(eval_env, model, spec.eval_episodes),
@@ -805,9 +846,19 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
                 demo = config.demo_timesteps if spec.algo == "dagger" else budget
                 round_budget = min(demo if first else config.round_timesteps, budget - state["steps"])
                 learner = None if first else model
-                steps, episodes = collect(
-                    env, labeller, learner, seeds, round_budget, dataset, state["episodes"], bar, config.safety_weight > 0.0
+                steps, episodes, taken = collect(
+                    env,
+                    labeller,
+                    learner,
+                    seeds,
+                    round_budget,
+                    dataset,
+                    state["episodes"],
+                    bar,
+                    config.safety_weight > 0.0,
+                    config.takeover_distance,
                 )
+                state["taken_over"] = taken
                 state["steps"] += steps
                 state["episodes"] += episodes
                 state["seeds_drawn"] += episodes

@@ -1,6 +1,7 @@
 """Where does an imitation learner err: near the obstacles or away from them? (README, imitation).
 
     .venv/bin/python studies/error_by_gap.py --run runs/dagger-seed1
+    .venv/bin/python studies/error_by_gap.py --run runs/dagger-seed0 --data runs/dagger-seed1
 
 Scores a DAgger run's best validation model (``RUN/best_model.zip``) against the expert's labels on the pairs
 that its own data set gained after that model's round: states of training scenes that learners of that run drove
@@ -9,7 +10,11 @@ metres), and each bin reports its share of the pairs, the root-mean-square actio
 the model's action clipped as SB3 acts it), the labels' own RMS, and the extra closing of the nearest gap that
 the error makes in one tick: :math:`r^\\top \\Delta q_{max} (\\hat a - a)` [mm] for that link's gap row
 :math:`r` (mean and p90; positive closes the gap faster than the expert would). The run must have stored its
-gaps (``safety_weight`` > 0). The checkpoint is read, never written. A study, not a test: on the 177,764 pairs
+gaps (``safety_weight`` > 0). With ``--data RUN2`` the model is scored on another run's pairs instead: all that
+RUN2's learners drove to (its pairs past its first, expert-driven round), so that models of different runs can be
+compared on the same states. RUN2 must have RUN's env and observation, and another seed (a run's seed draws its
+training scenes, so a run of the same seed drove through the scenes the model was fitted on). The checkpoints are
+read, never written. A study, not a test: on the 177,764 pairs
 a 1M-step ``dagger.yml`` run gained after its best model (seed 1), it took 35 s on one core of the 2-core CI machine.
 """
 
@@ -35,23 +40,41 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, required=True, help="a dagger run's folder (newtonpf train --out)")
     parser.add_argument("--bins", type=float, nargs="+", default=list(DEFAULT_BINS), help="increasing gap edges [m], from 0")
+    parser.add_argument("--data", type=Path, default=None, help="score on this run's learner pairs instead (another seed)")
     parser.add_argument("--json", type=Path, default=None, help="also write the table here")
     args = parser.parse_args()
     if args.bins[0] != 0.0 or any(b <= a for a, b in zip(args.bins, args.bins[1:], strict=False)):
         parser.error(f"--bins must start at 0 and increase, got {args.bins}")
-    state_path, metrics_path = args.run / "checkpoint" / "state.json", args.run / "metrics.json"
-    if not state_path.is_file() or not metrics_path.is_file() or not (args.run / "best_model.zip").is_file():
-        parser.error(f"{args.run} holds no imitation run (no checkpoint/state.json, metrics.json and best_model.zip)")
+    for folder in (args.run, args.data):
+        if folder is not None and not all(
+            (folder / name).is_file() for name in ("checkpoint/state.json", "metrics.json", "best_model.zip", "config.json")
+        ):
+            parser.error(f"{folder} holds no imitation run (no checkpoint/state.json, metrics.json and best_model.zip)")
     run = json.loads((args.run / "config.json").read_text())
-    best = max(json.loads(metrics_path.read_text()), key=validation_score)
-    dataset = Dataset.load(args.run / "checkpoint" / "dataset.npz", json.loads(state_path.read_text())["pairs"])
+    best = max(json.loads((args.run / "metrics.json").read_text()), key=validation_score)
+    source = args.run if args.data is None else args.data
+    dataset = Dataset.load(
+        source / "checkpoint" / "dataset.npz", json.loads((source / "checkpoint" / "state.json").read_text())["pairs"]
+    )
     extras = dataset.extra_arrays()
     if "gaps" not in extras:
-        parser.error(f"{args.run} stored no gaps: it trained with safety_weight 0")
-    # One pair per env step, in order: the pairs past the best round's step count came after its fit.
-    start = int(best["timesteps"])
-    if start >= len(dataset):
-        parser.error(f"{args.run}'s best model is of its last round ({start:,} steps): no pair is unseen by it")
+        parser.error(f"{source} stored no gaps: it trained with safety_weight 0")
+    if args.data is None:
+        # One pair per env step, in order: the pairs past the best round's step count came after its fit.
+        start = int(best["timesteps"])
+        if start >= len(dataset):
+            parser.error(f"{args.run}'s best model is of its last round ({start:,} steps): no pair is unseen by it")
+        described = f"the {len(dataset) - start:,} pairs its run gained after it"
+    else:
+        other = json.loads((args.data / "config.json").read_text())
+        observed = [(c["env_id"], c["hyperparams"].get("env_kwargs") or {}) for c in (run, other)]
+        if observed[0] != observed[1]:
+            parser.error(f"--data {args.data} ran {observed[1]}, the model {observed[0]}: not the same env and observation")
+        if other["seed"] == run["seed"]:
+            parser.error(f"--data {args.data} has the model's seed {run['seed']}: it drove through the model's training scenes")
+        # The first round's pairs are the expert's own demonstrations; the learners' states come after them.
+        start = int(json.loads((args.data / "metrics.json").read_text())[0]["timesteps"])
+        described = f"the {len(dataset) - start:,} pairs the learners of {args.data} drove to"
     observations, labels = dataset.arrays()
     observations = {key: value[start:] for key, value in observations.items()}
     labels, gaps, rows = labels[start:], extras["gaps"][start:], extras["rows"][start:]
@@ -73,7 +96,7 @@ def main() -> None:
     nearest = gaps.argmin(axis=1)
     smallest = gaps[np.arange(len(gaps)), nearest]
     extra_closing = np.einsum("bj,bj->b", rows[np.arange(len(rows)), nearest], error) * max_joint_step
-    print(f"{args.run}: the best model ({best['timesteps']:,} steps) on the {len(labels):,} pairs its run gained after it")
+    print(f"{args.run}: the best model ({best['timesteps']:,} steps) on {described}")
     print("smallest gap [mm]  share %  action RMS  labels' RMS  extra closing of the nearest gap [mm]: mean  p90")
     table = []
     for index, (low, high) in enumerate(zip(args.bins, [*args.bins[1:], float("inf")], strict=True)):
@@ -98,7 +121,9 @@ def main() -> None:
         )
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"run": str(args.run), "best_timesteps": best["timesteps"], "bins": table}, indent=2))
+        args.json.write_text(
+            json.dumps({"run": str(args.run), "data": str(source), "best_timesteps": best["timesteps"], "bins": table}, indent=2)
+        )
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from agents.imitation import (
     _new_model,
     _pairs_to_come,
     _training_seeds,
+    breaks_bound,
     collect,
     fit,
     on_policy_rmse,
@@ -54,6 +55,7 @@ def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: s
         entry.update(demo_timesteps=500, round_timesteps=200)
     if safety_weight:
         entry["proximity_weight"] = 1.0  # the fit's weighted action loss too
+        entry["takeover_distance"] = 0.005  # and the expert's takeover in the learner's rounds
     config = write_config(tmp_path, algo, **entry)
     result = train_imitation(ImitationSpec(algo, ENV_ID, 0, tmp_path / "run", config=config, eval_episodes=2), progress=False)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
@@ -61,6 +63,12 @@ def test_smoke_imitation_trains_saves_loads_and_predicts(tmp_path: Path, algo: s
     assert (len(metrics) == 1) if algo == "bc" else (len(metrics) >= 2)
     assert metrics[-1]["timesteps"] >= 900 and [r["round"] for r in metrics] == list(range(len(metrics)))
     assert result["final"] == metrics[-1] and 0.0 <= metrics[-1]["success_rate"] <= 1.0
+    assert metrics[0]["taken_over_steps"] == 0  # the expert's own demonstrations
+    if safety_weight:
+        # A barely fitted learner breaks the bound near obstacles, so the expert takes some of its ticks.
+        assert sum(r["taken_over_steps"] for r in metrics[1:]) > 0
+    else:
+        assert all(r["taken_over_steps"] == 0 for r in metrics)
     with np.load(tmp_path / "run" / "checkpoint" / "dataset.npz") as archive:
         stored = sorted(name for name in archive.files if name.startswith("extra_"))
         assert stored == (["extra_gaps", "extra_rows"] if safety_weight else [])
@@ -178,6 +186,14 @@ def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
         ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_damping": 10, "expert_method": "gradient"}, "bc")
     assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_damping": "1e1"}, "bc").expert_damping == 10.0
     assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "expert_damping": None}, "bc").expert_damping is None
+    dagger = {"n_timesteps": 10, "demo_timesteps": 5, "round_timesteps": 5, "epochs": 1}
+    for bad in (-0.001, float("inf"), float("nan"), "near", True):
+        with pytest.raises(ValueError, match=r"takeover_distance must be a (finite )?number >= 0 (\[m\] )?or null, got "):
+            ImitationConfig.from_entry({**dagger, "takeover_distance": bad}, "dagger")
+    with pytest.raises(ValueError, match=r"takeover_distance 0\.0 gates DAgger's learner rounds; bc has none"):
+        ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "takeover_distance": 0}, "bc")
+    assert ImitationConfig.from_entry({**dagger, "takeover_distance": "5e-3"}, "dagger").takeover_distance == 0.005
+    assert ImitationConfig.from_entry({**dagger, "takeover_distance": None}, "dagger").takeover_distance is None
 
 
 @pytest.mark.parametrize("expert", [{"expert_method": "gradient"}, {"expert_damping": 10.0}])
@@ -222,6 +238,64 @@ def test_the_damper_loss_spares_the_experts_actions_and_charges_gap_closing_ones
     # A security distance charges what the plain bound lets through.
     strict = DamperLoss(extras["gaps"], extras["rows"], 1.0, DAMPER_FRACTION, env.unwrapped.max_joint_step, "hinge", 0.05)
     assert float(strict.penalty(0.5 * toward, gaps, rows)) > float(hinge.penalty(0.5 * toward, gaps, rows))
+    env.close()
+
+
+def test_breaks_bound_is_the_dampers_test_with_a_security_distance() -> None:
+    step = 0.02
+    gaps = np.array([0.01, np.inf])
+    rows = np.array([[1.0, 0.0], [0.0, 0.0]])  # link 0 closes with joint 0; link 1 sees no obstacle
+    # The damper lets link 0 close eta * 1 cm = 5 mm per tick: a quarter of full speed on joint 0 (5 mm) is at the bound.
+    assert not breaks_bound(np.array([0.25, 1.0]), gaps, rows, step, 0.0)
+    assert breaks_bound(np.array([0.26, 0.0]), gaps, rows, step, 0.0)
+    assert not breaks_bound(np.array([-1.0, -1.0]), gaps, rows, step, 0.0)  # opening the gap is always allowed
+    # A security distance of 4 mm leaves eta * 6 mm = 3 mm; of 2 cm, nothing: any closing breaks it.
+    assert not breaks_bound(np.array([0.15, 0.0]), gaps, rows, step, 0.004)
+    assert breaks_bound(np.array([0.16, 0.0]), gaps, rows, step, 0.004)
+    assert breaks_bound(np.array([0.001, 0.0]), gaps, rows, step, 0.02)
+    assert not breaks_bound(np.array([0.0, 0.0]), gaps, rows, step, 0.02)
+    # The action is clipped to the box first, as SB3 acts it: 10 is full speed, 0.02 rad.
+    assert not breaks_bound(np.array([10.0, 0.0]), np.array([0.05, np.inf]), rows, step, 0.0)
+    assert not breaks_bound(np.array([10.0, 0.0]), np.array([0.04, np.inf]), rows, step, 0.0)
+    assert breaks_bound(np.array([10.0, 0.0]), np.array([0.039, np.inf]), rows, step, 0.0)
+
+
+class _ConstantLearner:
+    """A learner that always acts the same: 0.6 on every joint breaks the damper's bound near obstacles."""
+
+    def __init__(self, n_joints: int) -> None:
+        self.action = np.full(n_joints, 0.6, dtype=np.float32)
+
+    def predict(self, observation: object, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        return self.action.copy(), None
+
+
+@pytest.mark.parametrize("takeover", [None, 0.005])
+def test_the_expert_takes_over_exactly_where_the_learners_action_breaks_the_bound(takeover: float | None) -> None:
+    from controllers.damper import compute_gap_rows
+
+    env = make_training_env("NewtonPF/PlanarReach-v1", {}, None, False)
+    base = env.unwrapped
+    expert = ControllerPolicy(env, "newton", lookahead=0)
+    learner = _ConstantLearner(base.chain.n_joints)
+    acted, breaks = [], []
+    step = env.step
+
+    def recording_step(action: np.ndarray) -> object:
+        gaps, rows = compute_gap_rows(base.field, base.joint_angles)
+        breaks.append(breaks_bound(learner.action, gaps, rows, base.max_joint_step, 0.005))
+        acted.append(np.array(action))
+        return step(action)
+
+    env.step = recording_step  # type: ignore[method-assign]
+    dataset = Dataset()
+    steps, _, taken = collect(env, expert, learner, itertools.count(VALIDATION_SEED), 150, dataset, 0, takeover=takeover)
+    assert steps == len(dataset) == len(acted)
+    assert 0 < sum(breaks) < steps  # both kinds of tick occur
+    for action, label, broken in zip(acted, dataset.actions, breaks, strict=True):
+        # The expert's label where the learner's action breaks the bound (with the takeover), else the learner's.
+        np.testing.assert_array_equal(action, label if takeover is not None and broken else learner.action)
+    assert taken == (sum(breaks) if takeover is not None else 0)
     env.close()
 
 
