@@ -59,12 +59,14 @@ safety filter's stricter bound, which the expert's labels may then pay where
 they close a gap within :math:`d_s` of that bound.
 
 **The expert taking over** (``takeover_distance`` :math:`d_t`, DAgger only). Plain DAgger's learner ends an
-episode at its first collision, so the states just past a near miss, where a safe learner must recover, are
-never visited. With :math:`d_t \ge 0` [m] the expert acts instead of the learner on every tick where the
-learner's action would close some link's gap faster than the damper allows with the bound :math:`d_t`,
-:math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d_t, 0)`, and the learner takes back the next tick; every
-state is labelled as before. It is the gate of HG-DAgger (Kelly et al., 2019), with the damper's test for the
-human's judgement. Only the collection uses it: validation and evaluation run the learner alone.
+episode at its first collision, so the states past a collision it would have made, where a safe learner must
+recover, are never visited. With :math:`d_t \ge 0` [m] the expert acts instead of the learner on every tick where
+the learner's action would close some link's nearest gap (the damper loss's ``gap_rows``) faster than
+:math:`\eta \max(c_i - d_t, 0)`, :math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d_t, 0)`, and the
+learner takes back the next tick; every state is labelled as before. It is a gate in the spirit of SafeDAgger
+(Zhang and Cho, 2017) and HG-DAgger (Kelly et al., 2019); unlike HG-DAgger's, the expert acts one tick at a time and
+every state joins the data. The test looks at each link's nearest obstacle only, where the expert's damper bounds
+every link-obstacle pair. Only the collection uses it: validation and evaluation run the learner alone.
 
 **Model selection** uses the validation scenes after every round
 (``best_model.zip``); the data come from training scenes, drawn from
@@ -423,6 +425,7 @@ def collect(
         expert took over from the learner.
     """
     base: Any = env.unwrapped
+    gated = takeover is not None and learner is not None
     steps = episodes = taken = 0
     while steps < budget:
         observation, _ = env.reset(seed=int(next(seeds)))
@@ -430,7 +433,6 @@ def collect(
             label, _ = labeller.predict(observation)
             action = label if learner is None else learner.predict(observation, deterministic=True)[0]
             extras = None
-            gated = takeover is not None and learner is not None
             if gap_rows or gated:
                 gaps, rows = compute_gap_rows(base.field, base.joint_angles)
                 extras = {"gaps": np.minimum(gaps, NO_OBSTACLE_GAP), "rows": rows} if gap_rows else None
@@ -451,12 +453,23 @@ def collect(
 def breaks_bound(
     action: NDArray[np.float32], gaps: NDArray[np.float64], rows: NDArray[np.float64], max_joint_step: float, distance: float
 ) -> bool:
-    r"""Whether the ``(n,)`` ``action`` closes some link's gap faster than the damper allows with the bound ``distance``.
+    r"""Whether ``action`` closes some link's nearest gap faster than the damper's rate allows with the bound ``distance``.
 
-    That is :math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d, 0)` for some link :math:`i`, with the
-    ``(n,)`` ``gaps`` :math:`c_i` [m] and ``(n, n)`` ``rows`` :math:`r_i` [m/rad] of
-    :func:`~controllers.damper.compute_gap_rows`, :math:`\hat a` the action clipped to [-1, 1] as SB3 acts it,
-    ``max_joint_step`` :math:`\Delta q_{max}` [rad] and :math:`\eta` = :data:`~gym_newtonpf.expert.DAMPER_FRACTION`.
+    That is :math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d, 0)` for some link :math:`i`, with
+    :math:`\hat a` the action clipped to [-1, 1] as SB3 acts it and :math:`\eta` =
+    :data:`~gym_newtonpf.expert.DAMPER_FRACTION`. Only each link's nearest obstacle is tested, as the damper loss
+    does; the damper itself bounds every link-obstacle pair.
+
+    Args:
+        action: ``(n,)`` the action, in the env's [-1, 1] units.
+        gaps: ``(n,)`` each link's nearest gap :math:`c_i` [m] (``inf`` without obstacles), from
+            :func:`~controllers.damper.compute_gap_rows`.
+        rows: ``(n, n)`` each link's gap row :math:`r_i` [m/rad], from the same call.
+        max_joint_step: The env's action unit :math:`\Delta q_{max}` [rad].
+        distance: The bound :math:`d \ge 0` [m] short of contact.
+
+    Returns:
+        ``True`` where some link's first-order closing exceeds its allowance.
     """
     closing = rows @ (np.clip(np.asarray(action, np.float64), -1.0, 1.0) * max_joint_step)
     return bool(np.any(closing > DAMPER_FRACTION * np.maximum(gaps - distance, 0.0)))

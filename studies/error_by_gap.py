@@ -10,12 +10,17 @@ metres), and each bin reports its share of the pairs, the root-mean-square actio
 the model's action clipped as SB3 acts it), the labels' own RMS, and the extra closing of the nearest gap that
 the error makes in one tick: :math:`r^\\top \\Delta q_{max} (\\hat a - a)` [mm] for that link's gap row
 :math:`r` (mean and p90; positive closes the gap faster than the expert would). The run must have stored its
-gaps (``safety_weight`` > 0). With ``--data RUN2`` the model is scored on another run's pairs instead: all that
-RUN2's learners drove to (its pairs past its first, expert-driven round), so that models of different runs can be
-compared on the same states. RUN2 must have RUN's env and observation, and another seed (a run's seed draws its
-training scenes, so a run of the same seed drove through the scenes the model was fitted on). The checkpoints are
-read, never written. A study, not a test: on the 177,764 pairs
-a 1M-step ``dagger.yml`` run gained after its best model (seed 1), it took 35 s on one core of the 2-core CI machine.
+gaps (``safety_weight`` > 0).
+
+With ``--data RUN2`` the model is scored on another run's pairs instead: the states RUN2's learners drove to (its
+pairs past its first round, which is the expert's own), so that models of different runs can be compared on the
+same states. RUN2 must have RUN's env and observation, and another seed: a run's seed draws its training scenes,
+so a run of the same seed drove through the scenes the model was fitted on (independent draws share about 1 % of
+their scenes by chance).
+
+The checkpoints are read, never written. A study, not a test: on the 177,764 pairs a 1M-step ``dagger.yml`` run
+gained after its best model (seed 1), it took 35 s on one core of the 2-core CI machine; with ``--data``, on the
+940,120 learner pairs of a 1M-step run, 48 to 57 s beside other jobs.
 """
 
 from __future__ import annotations
@@ -49,7 +54,7 @@ def main() -> None:
         if folder is not None and not all(
             (folder / name).is_file() for name in ("checkpoint/state.json", "metrics.json", "best_model.zip", "config.json")
         ):
-            parser.error(f"{folder} holds no imitation run (no checkpoint/state.json, metrics.json and best_model.zip)")
+            parser.error(f"{folder} holds no imitation run (no checkpoint/state.json, metrics.json, best_model.zip, config.json)")
     run = json.loads((args.run / "config.json").read_text())
     best = max(json.loads((args.run / "metrics.json").read_text()), key=validation_score)
     source = args.run if args.data is None else args.data
@@ -74,6 +79,8 @@ def main() -> None:
             parser.error(f"--data {args.data} has the model's seed {run['seed']}: it drove through the model's training scenes")
         # The first round's pairs are the expert's own demonstrations; the learners' states come after them.
         start = int(json.loads((args.data / "metrics.json").read_text())[0]["timesteps"])
+        if start >= len(dataset):
+            parser.error(f"--data {args.data} holds only its first round's pairs (the expert's): no learner drove there")
         described = f"the {len(dataset) - start:,} pairs the learners of {args.data} drove to"
     observations, labels = dataset.arrays()
     observations = {key: value[start:] for key, value in observations.items()}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pickle
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -394,15 +395,19 @@ def test_a_joint_held_on_its_limit_leaves_the_rest_of_the_arm_moving_as_commande
     env.close()
 
 
-def test_an_env_dropped_without_close_leaves_no_folder_and_no_warning() -> None:
+def test_an_env_dropped_without_close_leaves_no_folder_and_no_warning(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import gc
     import tempfile
-    from pathlib import Path
+
+    # A temporary folder of this test's own: another process's env (a parallel test worker, a training run) makes
+    # and removes its URDF folder in the shared one at any moment, which made a comparison there flaky.
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
 
     def ours() -> set[Path]:
         return set(Path(tempfile.gettempdir()).glob("gym_newtonpf_*"))
 
     before = ours()
+    assert before == set()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         env = ReachEnv(scene="test2")

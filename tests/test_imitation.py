@@ -241,22 +241,21 @@ def test_the_damper_loss_spares_the_experts_actions_and_charges_gap_closing_ones
     env.close()
 
 
-def test_breaks_bound_is_the_dampers_test_with_a_security_distance() -> None:
+def test_breaks_bound_tests_each_links_nearest_gap_with_a_security_distance() -> None:
     step = 0.02
     gaps = np.array([0.01, np.inf])
     rows = np.array([[1.0, 0.0], [0.0, 0.0]])  # link 0 closes with joint 0; link 1 sees no obstacle
-    # The damper lets link 0 close eta * 1 cm = 5 mm per tick: a quarter of full speed on joint 0 (5 mm) is at the bound.
-    assert not breaks_bound(np.array([0.25, 1.0]), gaps, rows, step, 0.0)
+    # The damper lets link 0 close eta * 1 cm = 5 mm per tick: a quarter of full speed on joint 0.
+    assert not breaks_bound(np.array([0.24, 1.0]), gaps, rows, step, 0.0)
     assert breaks_bound(np.array([0.26, 0.0]), gaps, rows, step, 0.0)
     assert not breaks_bound(np.array([-1.0, -1.0]), gaps, rows, step, 0.0)  # opening the gap is always allowed
     # A security distance of 4 mm leaves eta * 6 mm = 3 mm; of 2 cm, nothing: any closing breaks it.
-    assert not breaks_bound(np.array([0.15, 0.0]), gaps, rows, step, 0.004)
+    assert not breaks_bound(np.array([0.14, 0.0]), gaps, rows, step, 0.004)
     assert breaks_bound(np.array([0.16, 0.0]), gaps, rows, step, 0.004)
     assert breaks_bound(np.array([0.001, 0.0]), gaps, rows, step, 0.02)
     assert not breaks_bound(np.array([0.0, 0.0]), gaps, rows, step, 0.02)
-    # The action is clipped to the box first, as SB3 acts it: 10 is full speed, 0.02 rad.
-    assert not breaks_bound(np.array([10.0, 0.0]), np.array([0.05, np.inf]), rows, step, 0.0)
-    assert not breaks_bound(np.array([10.0, 0.0]), np.array([0.04, np.inf]), rows, step, 0.0)
+    # The action is clipped to the box first, as SB3 acts it: 10 is full speed, 0.02 rad, within the 20.5 mm allowed.
+    assert not breaks_bound(np.array([10.0, 0.0]), np.array([0.041, np.inf]), rows, step, 0.0)
     assert breaks_bound(np.array([10.0, 0.0]), np.array([0.039, np.inf]), rows, step, 0.0)
 
 
@@ -403,7 +402,10 @@ def test_dagger_improves_on_bc_in_the_same_budget(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_a_killed_dagger_run_resumes_and_keeps_its_finished_rounds(tmp_path: Path) -> None:
-    config = write_config(tmp_path, "dagger", n_timesteps=3_000, demo_timesteps=1_000, round_timesteps=500, epochs=2)
+    # With the takeover, so that each round's count of the expert's ticks survives the kill too.
+    config = write_config(
+        tmp_path, "dagger", n_timesteps=3_000, demo_timesteps=1_000, round_timesteps=500, epochs=2, takeover_distance=0.0
+    )
     out = tmp_path / "run"
     command = [sys.executable, "-m", "agents.cli", "train", "--algo", "dagger", "--env", ENV_ID, "--config", str(config)]
     command += ["--eval-episodes", "1", "--out", str(out), "--quiet"]

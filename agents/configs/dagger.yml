@@ -9,7 +9,7 @@
 # pretrained:dagger-medium is this recipe run to --steps 1000000 (its card; seeds 1 and 2 reached 52.5 and 57.5 %,
 # README, imitation). max_grad_norm: 1.0 steadied the fit but did not lower the collisions; policy: BarrierPolicy (a
 # learned push away from each gap) and proximity_weight (10 or 30) lost success or collided more; takeover_distance: 0
-# (the expert acts where the learner would break the damper's bound) lowered the collisions by 0 and 8 points over two
+# (the expert acts where the learner would break the damper's bound) lowered the collisions by 0.6 and 8.2 points over two
 # seeds, to 33 %, at a cost in success for one. The other levels share the entry untried: it was measured on medium only.
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
