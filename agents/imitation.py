@@ -61,12 +61,13 @@ they close a gap within :math:`d_s` of that bound.
 **The expert taking over** (``takeover_distance`` :math:`d_t`, DAgger only). Plain DAgger's learner ends an
 episode at its first collision, so the states past a collision it would have made, where a safe learner must
 recover, are never visited. With :math:`d_t \ge 0` [m] the expert acts instead of the learner on every tick where
-the learner's action would close some link's nearest gap (the damper loss's ``gap_rows``) faster than
-:math:`\eta \max(c_i - d_t, 0)`, :math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d_t, 0)`, and the
-learner takes back the next tick; every state is labelled as before. It is a gate in the spirit of SafeDAgger
-(Zhang and Cho, 2017) and HG-DAgger (Kelly et al., 2019); unlike HG-DAgger's, the expert acts one tick at a time and
-every state joins the data. The test looks at each link's nearest obstacle only, where the expert's damper bounds
-every link-obstacle pair. Only the collection uses it: validation and evaluation run the learner alone.
+the learner's action would close some link's nearest gap (the damper loss's ``gap_rows``) faster than the
+damper's rate with the bound :math:`d_t` allows, :math:`r_i^\top \Delta q_{max} \hat a > \eta \max(c_i - d_t, 0)`
+(:func:`breaks_bound`), and the learner takes back the next tick; every state is labelled as before. It is a gate
+in the spirit of SafeDAgger (Zhang and Cho, 2017) and HG-DAgger (Kelly et al., 2019); unlike HG-DAgger's, the
+expert acts one tick at a time and every state joins the data. The test looks at each link's nearest obstacle
+only, where the expert's damper bounds every link-obstacle pair. Only the collection uses it: validation and
+evaluation run the learner alone.
 
 **Model selection** uses the validation scenes after every round
 (``best_model.zip``); the data come from training scenes, drawn from
@@ -417,8 +418,8 @@ def collect(
 
     With ``gap_rows``, every state also stores its ``gaps`` and ``rows``
     (:func:`~controllers.damper.compute_gap_rows` at the observed configuration), for the damper loss. With a
-    ``takeover`` distance :math:`d_t` [m], the expert acts wherever the learner's action would break the damper's
-    bound with :math:`d_t` (module docstring).
+    ``takeover`` distance :math:`d_t` [m], the expert acts wherever :func:`breaks_bound` finds that the learner's
+    action would close a link's nearest gap too fast for the bound :math:`d_t` (module docstring).
 
     Returns:
         The env steps taken, the episodes run (the last episode finishes even past the budget), and the steps the
