@@ -426,7 +426,8 @@ def collect(
         expert took over from the learner.
     """
     base: Any = env.unwrapped
-    gated = takeover is not None and learner is not None
+    # The expert's own rounds have no learner to take over from.
+    gate = takeover if learner is not None else None
     steps = episodes = taken = 0
     while steps < budget:
         observation, _ = env.reset(seed=int(next(seeds)))
@@ -434,10 +435,10 @@ def collect(
             label, _ = labeller.predict(observation)
             action = label if learner is None else learner.predict(observation, deterministic=True)[0]
             extras = None
-            if gap_rows or gated:
+            if gap_rows or gate is not None:
                 gaps, rows = compute_gap_rows(base.field, base.joint_angles)
                 extras = {"gaps": np.minimum(gaps, NO_OBSTACLE_GAP), "rows": rows} if gap_rows else None
-                if gated and breaks_bound(action, gaps, rows, base.max_joint_step, float(takeover)):  # type: ignore[arg-type]
+                if gate is not None and breaks_bound(action, gaps, rows, base.max_joint_step, gate):
                     action = label
                     taken += 1
             dataset.add(observation, label, first_episode + episodes, extras)

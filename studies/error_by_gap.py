@@ -50,12 +50,13 @@ def main() -> None:
     args = parser.parse_args()
     if args.bins[0] != 0.0 or any(b <= a for a, b in zip(args.bins, args.bins[1:], strict=False)):
         parser.error(f"--bins must start at 0 and increase, got {args.bins}")
-    for folder in (args.run, args.data):
-        if folder is not None and not all(
-            (folder / name).is_file() for name in ("checkpoint/state.json", "metrics.json", "best_model.zip", "config.json")
-        ):
-            parser.error(f"{folder} holds no imitation run (no checkpoint/state.json, metrics.json, best_model.zip, config.json)")
+    run_files = ("checkpoint/state.json", "metrics.json", "config.json")
+    # The model comes from --run alone; --data gives only its data.
+    for folder, names in ((args.run, (*run_files, "best_model.zip")), (args.data, run_files)):
+        if folder is not None and not all((folder / name).is_file() for name in names):
+            parser.error(f"{folder} holds no imitation run (it lacks one of {', '.join(names)})")
     run = json.loads((args.run / "config.json").read_text())
+    env_kwargs = run["hyperparams"].get("env_kwargs") or {}
     best = max(json.loads((args.run / "metrics.json").read_text()), key=validation_score)
     source = args.run if args.data is None else args.data
     dataset = Dataset.load(
@@ -72,7 +73,7 @@ def main() -> None:
         described = f"the {len(dataset) - start:,} pairs its run gained after it"
     else:
         other = json.loads((args.data / "config.json").read_text())
-        observed = [(c["env_id"], c["hyperparams"].get("env_kwargs") or {}) for c in (run, other)]
+        observed = [(run["env_id"], env_kwargs), (other["env_id"], other["hyperparams"].get("env_kwargs") or {})]
         if observed[0] != observed[1]:
             parser.error(f"--data {args.data} ran {observed[1]}, the model {observed[0]}: not the same env and observation")
         if other["seed"] == run["seed"]:
@@ -89,7 +90,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    env = make_training_env(run["env_id"], dict(run["hyperparams"].get("env_kwargs") or {}), None, False)
+    env = make_training_env(run["env_id"], dict(env_kwargs), None, False)
     max_joint_step = float(env.unwrapped.max_joint_step)  # type: ignore[attr-defined]
     _, model = load_agent(str(args.run / "best_model.zip"), env)
     env.close()
