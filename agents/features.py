@@ -30,11 +30,12 @@ class StandardizedExtractor(BaseFeaturesExtractor):
 
     Args:
         observation_space: The env's ``Dict`` space of ``Box`` entries.
+        extra_size: Entries a subclass's :meth:`flatten` appends to the keys' own, standardised with them.
     """
 
-    def __init__(self, observation_space: gym.spaces.Dict) -> None:
+    def __init__(self, observation_space: gym.spaces.Dict, extra_size: int = 0) -> None:
         keys = sorted(observation_space.spaces)
-        size = sum(int(np.prod(observation_space.spaces[key].shape or ())) for key in keys)
+        size = sum(int(np.prod(observation_space.spaces[key].shape or ())) for key in keys) + extra_size
         super().__init__(observation_space, features_dim=size)
         self.keys = keys
         self.register_buffer("mean", torch.zeros(size))

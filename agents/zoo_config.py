@@ -100,6 +100,7 @@ def _evaluate(key: str, expression: str) -> Any:
     from stable_baselines3 import HerReplayBuffer
 
     from agents.features import StandardizedExtractor
+    from agents.proximity_features import ProximityExtractor
 
     names = {
         "dict": dict,
@@ -109,6 +110,7 @@ def _evaluate(key: str, expression: str) -> Any:
         "nn": nn,
         "HerReplayBuffer": HerReplayBuffer,
         "StandardizedExtractor": StandardizedExtractor,
+        "ProximityExtractor": ProximityExtractor,
     }
     try:
         return eval(expression, {"__builtins__": {}}, names)
