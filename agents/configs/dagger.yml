@@ -11,7 +11,7 @@
 # learned push away from each gap) and proximity_weight (10 or 30) lost success or collided more; takeover_distance: 0
 # (the expert acts where the learner would break the damper's bound) lowered the collisions by 0.6 and 8.2 points over two
 # seeds, to 33 %, at a cost in success for one. features_extractor_class=ProximityExtractor (bounded sharp functions of
-# each gap) cut them to 3.4 and 10.3 % at 500,000 steps, at the same success, and seed 0 to 2.5 % at 56.5 % success by
+# each gap) cut them to 3.4 and 10.3 % at 500,000 steps, at the same or higher success, and seed 0 to 2.5 % at 56.5 % success by
 # 901,570 steps (README, imitation); it is not in this entry yet, because this entry retrains pretrained:dagger-medium,
 # which would have to be retrained and rescored with it. The other levels share the entry untried: it was measured on
 # medium only.
