@@ -19,6 +19,9 @@ from agents.seeds import VALIDATION_SEED
 from agents.training import make_training_env
 
 N = 15
+#: The entries the extractor appends, counted from its docstring rather than read from it: 2 per scale and link, and
+#: one reach per link.
+EXTRA = N * (2 * len(PROXIMITY_SCALES) + 1)
 
 
 def reference_features(observation: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -57,11 +60,10 @@ def test_the_appended_features_are_the_docstrings_formulas_on_visited_states() -
     batch = {key: torch.tensor(np.stack([o[key] for o in observations])) for key in observations[0]}
     features = extractor(batch).detach().numpy()  # statistics unset: the identity
     assert features.shape == (40, extractor.features_dim)
-    extra = N * (2 * len(PROXIMITY_SCALES) + 1)
     flat = np.concatenate([batch[key].numpy().reshape(40, -1) for key in sorted(batch)], axis=1)
-    np.testing.assert_array_equal(features[:, :-extra], flat)
+    np.testing.assert_array_equal(features[:, :-EXTRA], flat)
     expected = np.stack([reference_features(o["observation"], o["gap_rows"]) for o in observations])
-    np.testing.assert_allclose(features[:, -extra:], expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(features[:, -EXTRA:], expected, rtol=1e-5, atol=1e-6)
     # The walk comes near obstacles: some link is within the smallest scale, so the test sees the sharp end.
     assert expected[:, : N * len(PROXIMITY_SCALES)].max() > np.exp(-1.0)
 
@@ -83,7 +85,7 @@ def test_a_zero_row_adds_no_push_and_a_touching_link_is_fully_near() -> None:
         "desired_goal": torch.zeros(1, 3),
     }
     scales = len(PROXIMITY_SCALES)
-    extra = extractor(batch)[0, -N * (2 * scales + 1) :].detach().numpy()
+    extra = extractor(batch)[0, -EXTRA:].detach().numpy()
     nearness = extra[: N * scales].reshape(N, scales)
     pushes = extra[N * scales : 2 * N * scales].reshape(scales, N)
     reach = extra[2 * N * scales :]
@@ -141,8 +143,7 @@ def test_smoke_dagger_on_the_proximity_extractor_standardises_its_features_and_s
     with torch.no_grad():
         flat = extractor.flatten({key: torch.tensor(value) for key, value in observations.items()})
     assert extractor.mean.shape == (extractor.features_dim,) == (flat.shape[1],)
-    extra = N * (2 * len(PROXIMITY_SCALES) + 1)
-    assert float(extractor.std[-extra:].sub(1.0).abs().max()) > 0.0  # set, not left at the identity
+    assert float(extractor.std[-EXTRA:].sub(1.0).abs().max()) > 0.0  # set, not left at the identity
     observation, _ = env.reset(seed=VALIDATION_SEED)
     action, _ = model.predict(observation, deterministic=True)
     assert action.shape == (N,) and np.all(np.isfinite(action))
