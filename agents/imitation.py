@@ -160,6 +160,10 @@ class ImitationConfig:
             spike into a step of up to about :math:`3\,\alpha` in every weight at once.
         takeover_distance: :math:`d_t \ge 0` [m] of the expert's takeover in DAgger's learner rounds (module
             docstring), or ``None`` (the default) for the learner alone.
+        fit_pairs: Pairs each pass of a fit draws from the data set, without replacement and afresh each pass
+            (>= 1), or ``None`` (the default) for all of them. A fit's cost otherwise grows with the data set: a
+            round of ``dagger.yml``'s run takes about 0.6 ms more per pair in it on the 2-core CI machine, the
+            fit's passes and the checkpoint's copy of the data set together (README, imitation).
     """
 
     n_timesteps: int
@@ -182,6 +186,7 @@ class ImitationConfig:
     proximity_distance: float = 0.02
     max_grad_norm: float | None = None
     takeover_distance: float | None = None
+    fit_pairs: int | None = None
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
@@ -255,6 +260,8 @@ class ImitationConfig:
                 raise ValueError(f"takeover_distance must be a finite number >= 0 [m] or null, got {config.takeover_distance}")
             if algo != "dagger":
                 raise ValueError(f"takeover_distance {config.takeover_distance} gates DAgger's learner rounds; {algo} has none")
+        if config.fit_pairs is not None:
+            check_positive_int("fit_pairs", config.fit_pairs)
         if config.safety_loss not in DAMPER_LOSS_FORMS:
             raise ValueError(f"safety_loss must be one of {', '.join(DAMPER_LOSS_FORMS)}, got {config.safety_loss!r}")
         if algo == "dagger":
@@ -512,8 +519,12 @@ def fit(
     max_grad_norm: float | None = None,
     grad_norms: list[float] | None = None,
     weights: NDArray[np.float32] | None = None,
+    pairs_per_epoch: int | None = None,
 ) -> float:
     """``epochs`` passes of least squares of the policy's mean action on ``actions``, plus ``damper``'s loss if given.
+
+    Each pass visits ``pairs_per_epoch`` pairs drawn without replacement, afresh each pass (``None``, or a count of
+    the data set's size or more: every pair; :attr:`ImitationConfig.fit_pairs`).
 
     ``weights`` ``(N,)`` weighs each pair's squared error (a weighted mean over the batch; ``None``: all alike,
     :func:`proximity_weights`).
@@ -538,9 +549,10 @@ def fit(
     weights_all = None if weights is None else torch.as_tensor(weights)
     loss_sum, batches = 0.0, 0
     for _ in range(epochs):
-        order = torch.as_tensor(generator.permutation(len(actions)))
+        # The whole permutation is drawn either way, so that a cap changes which pairs a pass sees, not the draws.
+        order = torch.as_tensor(generator.permutation(len(actions))[:pairs_per_epoch])
         loss_sum, batches = 0.0, 0
-        for start in range(0, len(actions), batch_size):
+        for start in range(0, len(order), batch_size):
             index = order[start : start + batch_size]
             mean = _policy_mean(policy, {key: value[index] for key, value in tensors.items()})
             if weights_all is None:
@@ -764,6 +776,7 @@ def _fit_round(
         damper,
         config.max_grad_norm,
         weights=None if damper is None else proximity_weights(damper.gaps, config.proximity_weight, config.proximity_distance),
+        pairs_per_epoch=config.fit_pairs,
     )
     held_obs, held_actions = dataset.arrays(heldout)
     return {

@@ -175,6 +175,11 @@ def test_imitation_configs_refuse_bad_keys_and_budgets(tmp_path: Path) -> None:
             ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "max_grad_norm": bad}, "bc")
     assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "max_grad_norm": None}, "bc").max_grad_norm is None
     assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "max_grad_norm": "1e0"}, "bc").max_grad_norm == 1.0
+    for bad in (0, -5, 1.5, "big", True):
+        with pytest.raises(ValueError, match=r"fit_pairs must be an integer >= 1, got "):
+            ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "fit_pairs": bad}, "bc")
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "fit_pairs": None}, "bc").fit_pairs is None
+    assert ImitationConfig.from_entry({"n_timesteps": 10, "epochs": 1, "fit_pairs": 5}, "bc").fit_pairs == 5
     with pytest.raises(ValueError, match="algo must be one of"):
         ImitationSpec("gail", ENV_ID, 0, tmp_path)
     with pytest.raises(ValueError, match=r"expert_method must be one of newton, gradient, got 'momentum'"):
@@ -316,6 +321,34 @@ def test_max_grad_norm_bounds_every_step_of_the_fit() -> None:
         steps[bound] = float(torch.linalg.vector_norm(after - before))
     assert steps[None] > 1e-2  # the unclipped gradient is far longer than the bound ...
     assert steps[1e-3] == pytest.approx(1e-3, rel=1e-3)  # ... so the clipped step has exactly the bound's length
+    env.close()
+
+
+def test_fit_pairs_caps_the_gradient_steps_of_each_pass_and_a_cap_at_the_data_sets_size_changes_nothing() -> None:
+    import torch
+
+    env = make_training_env(ENV_ID, {}, None, False)
+    dataset = Dataset()
+    collect(env, ControllerPolicy(env, "newton", lookahead=0), None, itertools.count(VALIDATION_SEED), 64, dataset, 0)
+    observations, actions = dataset.arrays()
+    count, epochs, batch = len(actions), 3, 8
+    steps: dict[int | None, int] = {}
+    weights = {}
+    for cap in (None, 20, count, count + 100):
+        model = _new_model(env, ImitationConfig(10, 10, 0, 1, policy_kwargs=SMALL_NET), 0)
+        optimizer = torch.optim.Adam(model.policy.parameters(), lr=1e-3)
+        norms: list[float] = []
+        fit(model, optimizer, observations, actions, epochs, batch, 0, grad_norms=norms, pairs_per_epoch=cap)
+        steps[cap] = len(norms)
+        weights[cap] = torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone()
+    assert count > 20
+    assert steps[None] == epochs * -(-count // batch)
+    assert steps[20] == epochs * -(-20 // batch)  # 20 pairs a pass: batches of 8, 8 and 4
+    # A cap of the data set's size or more draws the same permutations as none: the same fit, bit for bit.
+    for cap in (count, count + 100):
+        assert steps[cap] == steps[None]
+        assert torch.equal(weights[cap], weights[None])
+    assert not torch.equal(weights[20], weights[None])
     env.close()
 
 
