@@ -161,9 +161,10 @@ class ImitationConfig:
         takeover_distance: :math:`d_t \ge 0` [m] of the expert's takeover in DAgger's learner rounds (module
             docstring), or ``None`` (the default) for the learner alone.
         fit_pairs: Pairs each pass of a fit draws from the data set, without replacement and afresh each pass
-            (>= 1), or ``None`` (the default) for all of them. A fit's cost otherwise grows with the data set: a
-            round of ``dagger.yml``'s run takes about 0.6 ms more per pair in it on the 2-core CI machine, the
-            fit's passes and the checkpoint's copy of the data set together (README, imitation).
+            (>= 1), or ``None`` (the default) for all of them. A fit's steps otherwise grow with the data set: a
+            round of ``dagger.yml`` with the proximity features takes about 0.6 ms more per pair in it on the
+            2-core CI machine, the fit's passes and the checkpoint's copy of the data set together (README,
+            imitation).
     """
 
     n_timesteps: int
@@ -537,6 +538,8 @@ def fit(
     """
     import torch
 
+    if pairs_per_epoch is not None:
+        check_positive_int("pairs_per_epoch", pairs_per_epoch)
     policy = model.policy
     policy.set_training_mode(True)
     generator = np.random.default_rng(seed)

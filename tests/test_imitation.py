@@ -349,6 +349,9 @@ def test_fit_pairs_caps_the_gradient_steps_of_each_pass_and_a_cap_at_the_data_se
         assert steps[cap] == steps[None]
         assert torch.equal(weights[cap], weights[None])
     assert not torch.equal(weights[20], weights[None])
+    for bad in (0, -3):
+        with pytest.raises(ValueError, match=rf"pairs_per_epoch must be an integer >= 1, got {bad}"):
+            fit(model, optimizer, observations, actions, 1, batch, 0, pairs_per_epoch=bad)
     env.close()
 
 
