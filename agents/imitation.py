@@ -163,8 +163,7 @@ class ImitationConfig:
         fit_pairs: Pairs each pass of a fit draws from the data set, without replacement and afresh each pass
             (>= 1), or ``None`` (the default) for all of them. A fit's steps otherwise grow with the data set: a
             round of ``dagger.yml`` with the proximity features takes about 0.6 ms more per pair in it on the
-            2-core CI machine, the fit's passes and the checkpoint's copy of the data set together (README,
-            imitation).
+            2-core CI machine, most of it the fit's passes (README, imitation).
     """
 
     n_timesteps: int
@@ -387,7 +386,9 @@ class Dataset:
     def save(self, path: Path) -> None:
         partial = path.with_name(path.name + ".partial.npz")
         columns: dict[str, Any] = {name: self._column(name) for name in self._columns}
-        np.savez_compressed(partial, **columns)
+        # Uncompressed: the states hardly compress (1.2 GB against 2.3 at 1M pairs), and every round saves them, in
+        # 61 s compressed against 7 s at that size on the 2-core CI machine (README, imitation).
+        np.savez(partial, **columns)
         partial.replace(path)
 
     @classmethod
