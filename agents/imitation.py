@@ -69,6 +69,11 @@ expert acts one tick at a time and every state joins the data. The test looks at
 only, where the expert's damper bounds every link-obstacle pair. Only the collection uses it: validation and
 evaluation run the learner alone.
 
+**Ensembles** (``ensemble: M``). Learners of different seeds err in different places, and their mean action
+collides less than any of them (:mod:`agents.ensemble`). With ``M`` > 1 a run trains ``M`` learners side by side,
+one process each, each the run its own seed would make alone, and saves them as one agent that acts their mean
+(:func:`train_ensemble`).
+
 **Model selection** uses the validation scenes after every round
 (``best_model.zip``); the data come from training scenes, drawn from
 :data:`~agents.seeds.TRAINING_SEEDS` by a generator seeded with the run seed.
@@ -88,7 +93,7 @@ import json
 import operator
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +102,10 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
+from agents.ensemble import ENSEMBLE_ALGORITHM, load_ensemble, save_ensemble
 from agents.loading import write_agent_card
-from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes, member_seeds
+from agents.side_by_side import MEMBERS_DIR, run_side_by_side
 from agents.training import (
     _write_json,
     make_training_env,
@@ -164,6 +171,9 @@ class ImitationConfig:
             (>= 1), or ``None`` (the default) for all of them. A fit's steps otherwise grow with the data set: a
             round of ``dagger.yml`` with the proximity features takes about 0.6 ms more per pair in it on the
             2-core CI machine, most of it the fit's passes (README, imitation).
+        ensemble: Learners to train side by side and act as one (>= 1; :mod:`agents.ensemble`), member ``i`` of
+            ``newtonpf train --seed S`` being the run of seed ``ensemble * S + i`` without this key
+            (:func:`~agents.seeds.member_seeds`), in ``OUT/members/seed_M``; 1 (the default) trains one learner.
     """
 
     n_timesteps: int
@@ -187,6 +197,7 @@ class ImitationConfig:
     max_grad_norm: float | None = None
     takeover_distance: float | None = None
     fit_pairs: int | None = None
+    ensemble: int = 1
 
     @classmethod
     def from_entry(cls, entry: dict[str, Any], algo: str) -> ImitationConfig:
@@ -262,6 +273,7 @@ class ImitationConfig:
                 raise ValueError(f"takeover_distance {config.takeover_distance} gates DAgger's learner rounds; {algo} has none")
         if config.fit_pairs is not None:
             check_positive_int("fit_pairs", config.fit_pairs)
+        check_positive_int("ensemble", config.ensemble)
         if config.safety_loss not in DAMPER_LOSS_FORMS:
             raise ValueError(f"safety_loss must be one of {', '.join(DAMPER_LOSS_FORMS)}, got {config.safety_loss!r}")
         if algo == "dagger":
@@ -795,21 +807,9 @@ def _fit_round(
     }
 
 
-def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any]:
-    """Run (or resume) BC or DAgger to its budget; the final and best validation records.
-
-    Raises:
-        ValueError: For a bad config, or an ``OUT`` that holds a different run.
-    """
-    import torch
-    from stable_baselines3 import PPO
-
-    torch.set_num_threads(spec.torch_threads)  # agents.training's module docstring says why
-    path = spec.config if spec.config is not None else config_path(spec.algo)
-    entry = read_entry(path, spec.env_id)
-    config = ImitationConfig.from_entry(entry, spec.algo)
-    budget = spec.steps if spec.steps is not None else config.n_timesteps
-    document = {
+def _run_document(spec: ImitationSpec, path: Path, entry: dict[str, Any], budget: int) -> dict[str, Any]:
+    """The run's ``config.json`` document (:func:`agents.training.open_run_folder` adds the command and versions)."""
+    return {
         "algo": spec.algo,
         "env_id": spec.env_id,
         "seed": spec.seed,
@@ -819,10 +819,41 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
         "config_file": str(path),
         "hyperparams": entry,
     }
+
+
+#: The keys of a run's document that a rerun in the same folder must match. BC collects its demonstrations once, so
+#: a larger budget would add nothing to a finished BC run; a DAgger run extends (open_run_folder).
+COMPARED_KEYS = ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams")
+
+
+def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any]:
+    """Run (or resume) BC or DAgger to its budget; the final and best validation records.
+
+    With ``ensemble`` > 1 in the config, the run trains its members side by side and saves their ensemble
+    (:func:`train_ensemble`).
+
+    Raises:
+        ValueError: For a bad config, or an ``OUT`` that holds a different run.
+    """
+    path = spec.config if spec.config is not None else config_path(spec.algo)
+    entry = read_entry(path, spec.env_id)
+    config = ImitationConfig.from_entry(entry, spec.algo)
+    if config.ensemble > 1:
+        return train_ensemble(spec, path, entry, config, progress)
+    return train_learner(spec, path, entry, progress)
+
+
+def train_learner(spec: ImitationSpec, path: Path, entry: dict[str, Any], progress: bool = True) -> dict[str, Any]:
+    """:func:`train_imitation` of one learner, on ``entry`` (read from the config file ``path``)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(spec.torch_threads)  # agents.training's module docstring says why
+    config = ImitationConfig.from_entry(entry, spec.algo)
+    budget = spec.steps if spec.steps is not None else config.n_timesteps
+    document = _run_document(spec, path, entry, budget)
     out = spec.out
-    # BC collects its demonstrations once, so a larger budget would add nothing to a finished BC run.
-    compared = ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams")
-    open_run_folder(out, document, compared, extendable=spec.algo == "dagger")
+    open_run_folder(out, document, COMPARED_KEYS, extendable=spec.algo == "dagger")
     checkpoint = out / "checkpoint"
     state_path = checkpoint / "state.json"
 
@@ -933,4 +964,75 @@ def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any
         "best_model": str(out / "best_model.zip"),
         "final": metrics[-1] if metrics else None,
         "best": max(metrics, key=validation_score) if metrics else None,
+    }
+
+
+def _steps_collected(folder: Path) -> int:
+    """The env steps a learner's run in ``folder`` has checkpointed (0 before its first)."""
+    state = folder / "checkpoint" / "state.json"
+    try:
+        return int(json.loads(state.read_text())["steps"])
+    except (OSError, ValueError, KeyError):
+        return 0  # not written yet, or being replaced right now: the next poll reads it
+
+
+def train_ensemble(
+    spec: ImitationSpec, path: Path, entry: dict[str, Any], config: ImitationConfig, progress: bool = True
+) -> dict[str, Any]:
+    """:func:`train_imitation` of an ensemble: its members side by side, one process each, then their ensemble.
+
+    Each member is the run :func:`train_learner` makes with the member's seed (:func:`~agents.seeds.member_seeds`)
+    and the entry without ``ensemble``, in ``OUT/members/seed_M``: so a rerun resumes each from its checkpoint, and
+    a member is the run of ``newtonpf train --seed M`` with that entry, bit for bit. ``OUT/model.zip`` is the
+    ensemble of the members' last models and ``OUT/best_model.zip`` of their best validation models
+    (:func:`agents.ensemble.save_ensemble`); ``metrics.json`` holds one record, the latter's validation, whose
+    ``wall_s`` is the slowest member's plus the ensemble's own step (the members run at once), with the members'
+    best records.
+    """
+    budget = spec.steps if spec.steps is not None else config.n_timesteps
+    out = spec.out
+    open_run_folder(out, _run_document(spec, path, entry, budget), COMPARED_KEYS, extendable=spec.algo == "dagger")
+    seeds = member_seeds(spec.seed, config.ensemble)
+    member_entry = {key: value for key, value in entry.items() if key != "ensemble"}
+    folders = [out / MEMBERS_DIR / f"seed_{member}" for member in seeds]
+    calls = [
+        (replace(spec, seed=member, out=folder), path, member_entry, False) for member, folder in zip(seeds, folders, strict=True)
+    ]
+    desc = f"{spec.algo} ensemble of {len(seeds)} on {spec.env_id}"
+    bar = tqdm(total=budget * len(seeds), desc=desc, unit="step", disable=not progress)
+
+    def poll() -> None:
+        bar.update(sum(_steps_collected(folder) for folder in folders) - bar.n)
+
+    try:
+        members = run_side_by_side(train_learner, calls, poll)
+    finally:
+        bar.close()
+    start = time.perf_counter()
+    for name in ("model.zip", "best_model.zip"):
+        save_ensemble(out / name, [folder / name for folder in folders], "ppo", seeds)
+    env_kwargs = dict(config.env_kwargs or {})
+    write_agent_card(out, ENSEMBLE_ALGORITHM, spec.env_id, None, env_kwargs)
+    import torch
+
+    torch.set_num_threads(spec.torch_threads)
+    eval_env = make_training_env(spec.env_id, env_kwargs, None, False)
+    try:
+        validation = validation_record(eval_env, load_ensemble(out / "best_model.zip", eval_env), spec.eval_episodes)
+    finally:
+        eval_env.close()
+    walls = [float(json.loads((folder / "checkpoint" / "state.json").read_text())["wall_s"]) for folder in folders]
+    record = {
+        "member_seeds": seeds,
+        **validation,
+        "wall_s": round(max(walls) + time.perf_counter() - start, 1),
+        "members": [member["best"] for member in members],
+    }
+    _write_json(out / "metrics.json", [record])
+    return {
+        "out": str(out),
+        "model": str(out / "model.zip"),
+        "best_model": str(out / "best_model.zip"),
+        "final": record,
+        "best": record,
     }

@@ -5,7 +5,9 @@ algorithm outright. :func:`infer_algorithm` reads it from the saved ``data``:
 the policy's module names SAC and TD3 (``stable_baselines3.sac.policies``, ...),
 and PPO is the on-policy algorithm with a ``clip_range``. ``ALGO:PATH`` (for
 example ``sac:runs/agent.zip``) names it explicitly, and ``pretrained:NAME`` loads
-one of the agents shipped in ``agents/pretrained/NAME/``.
+one of the agents shipped in ``agents/pretrained/NAME/``. An ensemble of imitation
+learners (:mod:`agents.ensemble`) is one zip too, and loads as an
+:class:`~agents.ensemble.EnsemblePolicy`.
 
 **Agent card.** An agent that acts through a wrapper (a residual on the expert)
 is not a plain policy of the env: ``newtonpf train`` writes ``agent.json``
@@ -81,11 +83,15 @@ def algorithm_class(name: str) -> Any:
 
 
 def infer_algorithm(path: Path) -> str:
-    """The algorithm (one of :data:`ALGORITHMS`) that saved the SB3 model at ``path``.
+    """The algorithm (one of :data:`ALGORITHMS`) that saved the SB3 model at ``path``, or ``"ensemble"`` for an ensemble.
 
     Raises:
         ValueError: If ``path`` is not an SB3 zip, or its algorithm is not one of ours.
     """
+    from agents.ensemble import ENSEMBLE_ALGORITHM, is_ensemble
+
+    if is_ensemble(path):
+        return ENSEMBLE_ALGORITHM
     try:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data"))
@@ -105,6 +111,9 @@ def infer_algorithm(path: Path) -> str:
 
 def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
     """The SB3 model named by ``spec`` (``PATH`` or ``ALGO:PATH``) and its algorithm's name.
+
+    A waypoint agent loads as its :class:`~agents.waypoints.LearnedWaypointPolicy` and an ensemble as its
+    :class:`~agents.ensemble.EnsemblePolicy`: both have SB3's ``predict``.
 
     It sets torch to one thread for the whole process. A forward pass of batch 1 gains nothing from more, and
     torch's default, a thread per core, slows every decision once a second such process shares the cores: two
@@ -129,5 +138,9 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
         if env is None:
             raise ValueError("a waypoint agent acts through the Newton controller: load it with its env")
         return algorithm, load_waypoint_policy(path, env)
+    if algorithm == "ensemble":
+        from agents.ensemble import load_ensemble
+
+        return algorithm, load_ensemble(path, env)
     model = algorithm_class(algorithm).load(path, env=env, device="cpu")
     return algorithm, model

@@ -23,6 +23,7 @@ from typing import Any
 from agents.evaluation import format_rate, safety_filter_setting
 from agents.loading import AGENT_CARD, PRETRAINED_DIR
 from agents.reselection import RESELECTED_MODEL, RESELECTION_JSON
+from agents.seeds import member_seeds
 from agents.training import validation_score
 from agents.zoo_config import CONFIG_DIR, config_path, read_entry
 
@@ -93,7 +94,12 @@ def _chosen_at(run: Path, model: str) -> str:
     metrics = run / "metrics.json"
     if model != "best_model.zip" or not metrics.is_file():
         return ""
-    records = [r for r in json.loads(metrics.read_text()) if {"success_rate", "collision_rate", "timesteps"} <= set(r)]
+    documents = json.loads(metrics.read_text())
+    if documents and "members" in documents[-1] and all("timesteps" in m for m in documents[-1]["members"]):
+        # An imitation ensemble's one record: its best model is the ensemble of its members' best.
+        steps = " and ".join(f"{int(m['timesteps']):,}" for m in documents[-1]["members"])
+        return f"; the shipped model is the ensemble of each member's best validation checkpoint, at {steps} steps"
+    records = [r for r in documents if {"success_rate", "collision_rate", "timesteps"} <= set(r)]
     if not records:
         return ""
     # The first record with the best (success, fewest collisions): the trainers keep the first best.
@@ -223,20 +229,20 @@ def _first_action(test: dict[str, Any]) -> str:
 
 
 def _budget(config: dict[str, Any], run: Path) -> str:
+    hyper = config.get("hyperparams", {})
+    members = int(hyper.get("ensemble", 1))
+    seeds = ", ".join(str(seed) for seed in member_seeds(int(config["seed"]), members))
+    if config.get("steps") is not None and members > 1:
+        return f"an ensemble of {members} learners (seeds {seeds}) trained side by side, {config['steps']:,} env steps each"
     if config.get("steps") is not None:
         done = _steps_done(run)
         if done is not None and done < config["steps"]:
             return f"{done:,} of the run's {config['steps']:,} env steps (it was stopped there)"
         return f"{config['steps']:,} env steps"
-    hyper = config.get("hyperparams", {})
     routes = f"the direct route and {hyper.get('n_candidates')} waypoints"
     scenes = f"{hyper.get('n_scenes', 0):,} training scenes, each with {routes} run in the model"
-    members = int(hyper.get("ensemble", 1))
     if members == 1:
         return scenes
-    from agents.waypoints import member_seeds
-
-    seeds = ", ".join(str(seed) for seed in member_seeds(int(config["seed"]), members))
     return f"an ensemble of {members} scorers (seeds {seeds}) trained side by side, each on its own {scenes}"
 
 

@@ -54,3 +54,12 @@ def check_validation_scenes(first_seed: int, episodes: int) -> None:
             f"the episodes must be >= 1 and their scenes validation ones, seeds in [{VALIDATION_SEED:,}, "
             f"{VALIDATION_END:,}), got a first seed of {first_seed:,} and {episodes:,} episodes"
         )
+
+
+def member_seeds(seed: int, ensemble: int) -> list[int]:
+    """The training seeds of the ``ensemble`` members of ``newtonpf train --seed seed``: ``ensemble * seed + i``.
+
+    So the members of different seeds' ensembles never share a seed, and member ``i`` of seed ``s`` is the run that
+    ``--seed ensemble * s + i`` makes without the ensemble (``waypoint.yml`` and ``dagger.yml``'s ``ensemble`` key).
+    """
+    return [ensemble * seed + i for i in range(ensemble)]

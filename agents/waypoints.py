@@ -44,10 +44,8 @@ for one more forward pass each at the first action.
 
 from __future__ import annotations
 
-import multiprocessing
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,7 +54,8 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
-from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes
+from agents.seeds import TRAINING_SEEDS, VALIDATION_SEED, check_validation_episodes, member_seeds
+from agents.side_by_side import MEMBERS_DIR, run_side_by_side
 from agents.training import _write_json, make_training_env, open_run_folder, validation_record
 from agents.zoo_config import config_path, read_entry
 from controllers._validation import check_positive_int
@@ -412,8 +411,6 @@ def pick_quality(
 
 #: Scenes per saved chunk of outcomes: an interruption loses at most this many.
 CHUNK_SCENES = 50
-#: Where an ensemble's run keeps its members' runs, one folder each (``seed_M``).
-MEMBERS_DIR = "members"
 
 
 def scenes_done(folder: Path, n_scenes: int | None = None) -> int:
@@ -425,11 +422,6 @@ def scenes_done(folder: Path, n_scenes: int | None = None) -> int:
     runs = [folder, *sorted(folder.glob(f"{MEMBERS_DIR}/*"))]
     counts = [CHUNK_SCENES * len(list(run.glob("outcomes/scenes_*[0-9].npz"))) for run in runs]
     return sum(counts) if n_scenes is None else sum(min(count, n_scenes) for count in counts)
-
-
-def member_seeds(seed: int, ensemble: int) -> list[int]:
-    """The training seeds of the ensemble of ``newtonpf train --seed seed``: :class:`WaypointConfig`'s rule."""
-    return [ensemble * seed + i for i in range(ensemble)]
 
 
 def _scene_seeds(seed: int, n_scenes: int) -> NDArray[np.int64]:
@@ -587,28 +579,13 @@ def train_ensemble(
     folders = [out / MEMBERS_DIR / f"seed_{member}" for member in seeds]
     total = config.ensemble * config.n_scenes
     bar = tqdm(total=total, desc=f"waypoint outcomes of {len(seeds)} scorers on {env_id}", unit="scene", disable=not progress)
-    # spawn, not fork: a forked child would inherit this process's torch and PyBullet state.
-    with ProcessPoolExecutor(len(seeds), mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [
-            pool.submit(_train_scorer, env_id, member, folder, path, member_entry, eval_episodes, False)
-            for member, folder in zip(seeds, folders, strict=True)
-        ]
-        failed: list[BaseException] = []
-        try:
-            running = True
-            while running and not failed:
-                done, not_done = wait(futures, timeout=2.0)
-                bar.update(scenes_done(out, config.n_scenes) - bar.n)
-                failed = [error for future in done if (error := future.exception()) is not None]
-                running = bool(not_done)
-        finally:
-            bar.close()
-        if failed:
-            # Python 3.11's pool has no public way to stop a running task; its workers are ours alone.
-            for process in getattr(pool, "_processes", {}).values():
-                process.terminate()
-            raise failed[0]
-        members = [future.result() for future in futures]
+    calls = [
+        (env_id, member, folder, path, member_entry, eval_episodes, False) for member, folder in zip(seeds, folders, strict=True)
+    ]
+    try:
+        members = run_side_by_side(_train_scorer, calls, lambda: bar.update(scenes_done(out, config.n_scenes) - bar.n))
+    finally:
+        bar.close()
     start = time.perf_counter()
     ensemble = ScorerEnsemble([Scorer.load(folder / "model.zip")[0] for folder in folders], seeds)
     ensemble.save(out / "model.zip", _policy_settings(config))

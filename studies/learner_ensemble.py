@@ -4,19 +4,13 @@
         runs/dagger_s2/best_model.zip --slowdowns 0 5 --episodes 400 --json results/learner_ensemble.json
 
 Drives ``--episodes`` validation scenes of ``--env`` (seeds from ``--seed``) with each agent of ``--agents`` alone,
-then with their ensemble for each ``k`` of ``--slowdowns``: the ensemble acts the members' mean deterministic
-action :math:`\\bar a`, scaled down where they disagree,
-
-.. math::
-
-    a = \\frac{\\bar a}{1 + k\\,\\sigma}, \\qquad
-    \\sigma = \\Big(\\frac{1}{M n}\\sum_{m,j} (a_{m,j} - \\bar a_j)^2\\Big)^{1/2},
-
-with :math:`M` members and :math:`n` joints (``k = 0``: the plain mean). Fitted learners err most where they
-disagree (on held-out states the members' spread ranks with their mean's error at Spearman's rho 0.69,
-``studies/imitation_fit.py --ensemble``), so the question is whether the mean, or a mean that slows where it is
-unsure, crashes less in closed loop than its members. It reports each policy's success and collision rates with
-their 95 % intervals (the evaluator's summary, as ``newtonpf eval`` writes it) and its timeouts.
+then with their ensemble (:class:`agents.ensemble.EnsemblePolicy`) for each ``k`` of ``--slowdowns``: the
+members' mean deterministic action divided by :math:`1 + k\\sigma`, :math:`\\sigma` their spread (``k = 0``: the
+plain mean). Fitted learners err most where they disagree (on held-out states the members' spread ranks with
+their mean's error at Spearman's rho 0.69, ``studies/imitation_fit.py --ensemble``), so the question is whether
+the mean, or a mean that slows where it is unsure, crashes less in closed loop than its members. It reports each
+policy's success and collision rates with their 95 % intervals (the evaluator's summary, as ``newtonpf eval``
+writes it) and its timeouts.
 
 The members must share an env and act on its joints (no wrapper). The runs in the command are the
 ``dagger.yml`` recipe with ``--seed 1`` and ``--seed 2`` (README, Imitation: ``newtonpf train --algo dagger
@@ -36,27 +30,10 @@ from typing import Any
 import numpy as np
 
 import gym_newtonpf  # noqa: F401  (registers the envs)
+from agents.ensemble import EnsemblePolicy
 from agents.evaluation import format_outcomes, make_env, score_policy
 from agents.loading import load_agent, read_agent_card
 from agents.seeds import check_validation_scenes
-
-
-class EnsemblePolicy:
-    """The members' mean deterministic action, divided by :math:`1 + k\\sigma` (module docstring).
-
-    Its ``predict`` has the signature the evaluator calls (:func:`agents.evaluation.run_episode`); it always acts
-    deterministically, and ignores ``episode_start`` (the learners here have no memory).
-    """
-
-    def __init__(self, models: list[Any], slowdown: float) -> None:
-        self.models, self.slowdown = models, slowdown
-
-    def predict(self, observation: Any, episode_start: Any = None, deterministic: bool = True) -> tuple[np.ndarray, None]:
-        # Each member's acted action is clipped to the action range, as the env would clip it.
-        actions = np.stack([np.clip(model.predict(observation, deterministic=True)[0], -1.0, 1.0) for model in self.models])
-        mean = actions.mean(axis=0)
-        spread = float(np.sqrt(np.mean((actions - mean) ** 2)))
-        return (mean / (1.0 + self.slowdown * spread)).astype(np.float32), None
 
 
 def slowdown_value(text: str) -> float:
