@@ -58,14 +58,15 @@ def test_every_shipped_config_resolves_and_covers_the_random_levels() -> None:
     from agents.waypoints import WaypointConfig
 
     names = {path.stem for path in CONFIG_DIR.glob("*.yml")}
-    assert {SB3_RUNS[algo][1] for algo in SB3_RUNS} | {"bc", "dagger", "waypoint"} == names
+    # dagger_ensemble.yml is a second DAgger recipe (--algo dagger --config), the shipped ensemble's.
+    assert {SB3_RUNS[algo][1] for algo in SB3_RUNS} | {"bc", "dagger", "dagger_ensemble", "waypoint"} == names
     for name in sorted(names):
         document = yaml.safe_load((CONFIG_DIR / f"{name}.yml").read_text())
         assert set(DENSE_RANDOM_IDS) <= set(document), name
         for env_id in document:
             entry = read_entry(CONFIG_DIR / f"{name}.yml", env_id)
-            if name in ("bc", "dagger"):
-                assert ImitationConfig.from_entry(entry, name).n_timesteps > 0
+            if name in ("bc", "dagger", "dagger_ensemble"):
+                assert ImitationConfig.from_entry(entry, name.split("_")[0]).n_timesteps > 0
             elif name == "waypoint":
                 assert WaypointConfig.from_entry(entry).n_scenes > 0
             else:
