@@ -12,9 +12,9 @@
 # (the expert acts where the learner would break the damper's bound) lowered the collisions by 0.6 and 8.2 points over two
 # seeds, to 33 %, at a cost in success for one. features_extractor_class=ProximityExtractor (bounded sharp functions of
 # each gap) cut them to 3.4 and 10.3 % at 500,000 steps, at the same or higher success, and seed 0 to 2.5 % at 56.5 % success by
-# 901,570 steps (README, imitation); it is not in this entry yet, because this entry retrains pretrained:dagger-medium,
-# which would have to be retrained and rescored with it. The other levels share the entry untried: it was measured on
-# medium only.
+# 901,570 steps (README, imitation). It is not in this entry, because this entry retrains pretrained:dagger-medium (and
+# ppo_from_dagger starts from that learner): dagger_ensemble.yml is this entry with it, fit_pairs and two learners, the
+# recipe of pretrained:dagger-ensemble-medium. The other levels share the entry untried: it was measured on medium only.
 NewtonPF/PlanarReach-v1: &planar
   policy: MultiInputPolicy
   n_timesteps: !!float 5e5
