@@ -1,8 +1,9 @@
 r"""An ensemble of imitation learners: it acts the mean of their actions; saved as one zip.
 
 Learners fitted to the same expert from different seeds err in different places, and an error towards an obstacle
-is what crashes. Their mean action crashes less than any of them alone: the mean of two proximity DAgger learners
-collided in 1.5 % of the medium test scenes where its members collided in 2.5 and 4.1 % (README, imitation).
+is what crashes. In every pair and triple measured here their mean action collided less than each member alone: the
+mean of two proximity DAgger learners in 1.5 % of the medium test scenes where its members collided in 2.5 and 4.1 %
+(README, imitation).
 
 :class:`EnsemblePolicy` acts the members' mean deterministic action :math:`\bar a`, scaled down where they disagree,
 
@@ -11,7 +12,7 @@ collided in 1.5 % of the medium test scenes where its members collided in 2.5 an
     a = \frac{\bar a}{1 + k\,\sigma}, \qquad
     \sigma = \Big(\frac{1}{M n}\sum_{m,j} (a_{m,j} - \bar a_j)^2\Big)^{1/2},
 
-with :math:`M` members and :math:`n` joints; :math:`k = 0` (the default) is the plain mean.
+with :math:`M` members and :math:`n` joints, per observation; :math:`k = 0` (the default) is the plain mean.
 
 **The file.** :func:`save_ensemble` writes one zip holding :data:`ENSEMBLE_DOCUMENT` (the members' file names, their
 algorithm and seeds, and :math:`k`) and each member's own stable-baselines3 zip, unchanged. It is one file, so that
@@ -61,11 +62,12 @@ class EnsemblePolicy:
     def predict(
         self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> tuple[np.ndarray, None]:
-        """The ensemble's action for ``observation`` (one observation, or a batch as SB3 takes them), in [-1, 1]."""
+        """The ensemble's action in [-1, 1]: ``(n,)`` for one observation, ``(batch, n)`` for a batch as SB3 takes them."""
         # Each member's acted action is clipped to the action range, as the env would clip it.
         actions = np.stack([np.clip(model.predict(observation, deterministic=True)[0], -1.0, 1.0) for model in self.models])
         mean = actions.mean(axis=0)
-        spread = float(np.sqrt(np.mean((actions - mean) ** 2)))
+        # sigma per observation, so that one observation's disagreement never slows another of the batch.
+        spread = np.sqrt(np.mean((actions - mean) ** 2, axis=(0, -1)))[..., None]
         return (mean / (1.0 + self.slowdown * spread)).astype(np.float32), None
 
 
@@ -75,8 +77,13 @@ def save_ensemble(path: Path, member_zips: Sequence[Path], algorithm: str, seeds
     Written to a temporary file first and then renamed, so that an interruption never leaves half an ensemble.
 
     Raises:
-        ValueError: If the members and seeds differ in number, or a member's zip is missing.
+        ValueError: If ``algorithm`` is not one of :data:`agents.loading.ALGORITHMS`, the members and seeds differ in
+            number, or a member's zip is missing.
     """
+    from agents.loading import ALGORITHMS
+
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"an ensemble's members are models of one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
     EnsemblePolicy([None] * len(member_zips), slowdown)  # the same refusals as at load time
     if len(seeds) != len(member_zips):
         raise ValueError(f"an ensemble needs a seed for each member, got {len(member_zips)} members and {len(seeds)} seeds")
@@ -112,14 +119,21 @@ def load_ensemble(path: Path, env: Any = None) -> EnsemblePolicy:
     """The ensemble saved at ``path``, its members loaded on the CPU (``env``: as for SB3's ``load``).
 
     Raises:
-        ValueError: If ``path`` is not an ensemble's zip.
+        ValueError: If ``path`` is not an ensemble's zip, or its document names an algorithm not of
+            :data:`agents.loading.ALGORITHMS` or a member the zip does not hold.
     """
-    from agents.loading import algorithm_class
+    from agents.loading import ALGORITHMS, algorithm_class
 
     if not is_ensemble(path):
         raise ValueError(f"{str(path)!r} is not an ensemble's zip: it holds no {ENSEMBLE_DOCUMENT}")
     document = ensemble_document(path)
-    cls = algorithm_class(document["algorithm"])
+    algorithm = document.get("algorithm")
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"{str(path)!r}: its members' algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    cls = algorithm_class(str(algorithm))
     with zipfile.ZipFile(path) as archive:
+        missing = sorted(set(document["members"]) - set(archive.namelist()))
+        if missing:
+            raise ValueError(f"{str(path)!r} names members it does not hold: {missing}")
         members = [cls.load(io.BytesIO(archive.read(name)), env=env, device="cpu") for name in document["members"]]
     return EnsemblePolicy(members, document["slowdown"])

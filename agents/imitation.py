@@ -876,7 +876,9 @@ def train_learner(spec: ImitationSpec, path: Path, entry: dict[str, Any], progre
         # Before the first fit there is no learner to load yet, only the expert's data.
         fitted = state["rounds"] > 0
         model = PPO.load(checkpoint / "model.zip", env=env, device="cpu") if fitted else _new_model(env, config, spec.seed)
-        dataset = Dataset.load(checkpoint / "dataset.npz", state["pairs"])
+        # A finished run (a rerun of its command, or a finished ensemble member's) needs its learner, not its data.
+        finished = not state.get("collected", False) and (state["steps"] >= budget or (spec.algo == "bc" and state["rounds"] > 0))
+        dataset = Dataset() if finished else Dataset.load(checkpoint / "dataset.npz", state["pairs"])
         metrics = json.loads((out / "metrics.json").read_text())[: state["rounds"]] if fitted else []
         for _ in range(state["seeds_drawn"]):
             next(seeds)
@@ -973,7 +975,7 @@ def _steps_collected(folder: Path) -> int:
     try:
         return int(json.loads(state.read_text())["steps"])
     except (OSError, ValueError, KeyError):
-        return 0  # not written yet, or being replaced right now: the next poll reads it
+        return 0  # not written yet (it is replaced whole, never written in place): the next poll reads it
 
 
 def train_ensemble(
@@ -1009,7 +1011,8 @@ def train_ensemble(
     finally:
         bar.close()
     start = time.perf_counter()
-    for name in ("model.zip", "best_model.zip"):
+    zips = ("model.zip", "best_model.zip")
+    for name in zips:
         save_ensemble(out / name, [folder / name for folder in folders], "ppo", seeds)
     env_kwargs = dict(config.env_kwargs or {})
     write_agent_card(out, ENSEMBLE_ALGORITHM, spec.env_id, None, env_kwargs)
@@ -1018,21 +1021,15 @@ def train_ensemble(
     torch.set_num_threads(spec.torch_threads)
     eval_env = make_training_env(spec.env_id, env_kwargs, None, False)
     try:
-        validation = validation_record(eval_env, load_ensemble(out / "best_model.zip", eval_env), spec.eval_episodes)
+        validations = [validation_record(eval_env, load_ensemble(out / name, eval_env), spec.eval_episodes) for name in zips]
     finally:
         eval_env.close()
     walls = [float(json.loads((folder / "checkpoint" / "state.json").read_text())["wall_s"]) for folder in folders]
-    record = {
-        "member_seeds": seeds,
-        **validation,
-        "wall_s": round(max(walls) + time.perf_counter() - start, 1),
-        "members": [member["best"] for member in members],
-    }
-    _write_json(out / "metrics.json", [record])
-    return {
-        "out": str(out),
-        "model": str(out / "model.zip"),
-        "best_model": str(out / "best_model.zip"),
-        "final": record,
-        "best": record,
-    }
+    wall = round(max(walls) + time.perf_counter() - start, 1)
+    final, best = (
+        {"model": name, "member_seeds": seeds, **validation, "wall_s": wall, "members": [member[key] for member in members]}
+        for name, validation, key in zip(zips, validations, ("final", "best"), strict=True)
+    )
+    _write_json(out / "metrics.json", [final, best])
+    paths = {"model": str(out / "model.zip"), "best_model": str(out / "best_model.zip")}
+    return {"out": str(out), **paths, "final": final, "best": best}

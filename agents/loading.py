@@ -128,6 +128,10 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
         ValueError: If the file is missing, not an SB3 zip, or of another algorithm.
     """
     algorithm, path = resolve_agent(spec)
+    from agents.ensemble import ENSEMBLE_ALGORITHM, is_ensemble
+
+    if algorithm is not None and is_ensemble(path):
+        raise ValueError(f"{str(path)!r} is an ensemble's zip, not a {algorithm} model: name it without {algorithm}:")
     algorithm = algorithm or read_agent_card(spec).get("algorithm") or infer_algorithm(path)
     import torch
 
@@ -138,7 +142,7 @@ def load_agent(spec: str, env: Any = None) -> tuple[str, Any]:
         if env is None:
             raise ValueError("a waypoint agent acts through the Newton controller: load it with its env")
         return algorithm, load_waypoint_policy(path, env)
-    if algorithm == "ensemble":
+    if algorithm == ENSEMBLE_ALGORITHM:
         from agents.ensemble import load_ensemble
 
         return algorithm, load_ensemble(path, env)

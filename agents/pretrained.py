@@ -24,6 +24,7 @@ from agents.evaluation import format_rate, safety_filter_setting
 from agents.loading import AGENT_CARD, PRETRAINED_DIR
 from agents.reselection import RESELECTED_MODEL, RESELECTION_JSON
 from agents.seeds import member_seeds
+from agents.side_by_side import MEMBERS_DIR
 from agents.training import validation_score
 from agents.zoo_config import CONFIG_DIR, config_path, read_entry
 
@@ -233,7 +234,11 @@ def _budget(config: dict[str, Any], run: Path) -> str:
     members = int(hyper.get("ensemble", 1))
     seeds = ", ".join(str(seed) for seed in member_seeds(int(config["seed"]), members))
     if config.get("steps") is not None and members > 1:
-        return f"an ensemble of {members} learners (seeds {seeds}) trained side by side, {config['steps']:,} env steps each"
+        budget = f"an ensemble of {members} learners (seeds {seeds}) trained side by side, {config['steps']:,} env steps each"
+        reached = [_steps_done(run / MEMBERS_DIR / f"seed_{seed}") for seed in member_seeds(int(config["seed"]), members)]
+        if any(steps is None or steps < config["steps"] for steps in reached):
+            budget += f" (stopped at {' and '.join('0' if steps is None else f'{steps:,}' for steps in reached)})"
+        return budget
     if config.get("steps") is not None:
         done = _steps_done(run)
         if done is not None and done < config["steps"]:
