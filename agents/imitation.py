@@ -69,10 +69,10 @@ expert acts one tick at a time and every state joins the data. The test looks at
 only, where the expert's damper bounds every link-obstacle pair. Only the collection uses it: validation and
 evaluation run the learner alone.
 
-**Ensembles** (``ensemble: M``). Learners of different seeds err in different places, and their mean action
-collides less than any of them (:mod:`agents.ensemble`). With ``M`` > 1 a run trains ``M`` learners side by side,
-one process each, each the run its own seed would make alone, and saves them as one agent that acts their mean
-(:func:`train_ensemble`).
+**Ensembles** (``ensemble: M``). Learners of different seeds err in different places, and their mean action has
+collided less than each of them wherever it was measured (:mod:`agents.ensemble`). With ``M`` > 1 a run trains
+``M`` learners side by side, one process each, each the run its own seed would make alone, and saves them as one
+agent that acts their mean (:func:`train_ensemble`).
 
 **Model selection** uses the validation scenes after every round
 (``best_model.zip``); the data come from training scenes, drawn from
@@ -985,11 +985,12 @@ def train_ensemble(
 
     Each member is the run :func:`train_learner` makes with the member's seed (:func:`~agents.seeds.member_seeds`)
     and the entry without ``ensemble``, in ``OUT/members/seed_M``: so a rerun resumes each from its checkpoint, and
-    a member is the run of ``newtonpf train --seed M`` with that entry, bit for bit. ``OUT/model.zip`` is the
-    ensemble of the members' last models and ``OUT/best_model.zip`` of their best validation models
-    (:func:`agents.ensemble.save_ensemble`); ``metrics.json`` holds one record, the latter's validation, whose
-    ``wall_s`` is the slowest member's plus the ensemble's own step (the members run at once), with the members'
-    best records.
+    a member is the run of ``newtonpf train --seed M`` with that entry (the same weights: ``tests/test_ensemble.py``).
+    A member's ``config.json`` records the ensemble's command (its process inherits it), which is what reruns it.
+    ``OUT/model.zip`` is the ensemble of the members' last models and ``OUT/best_model.zip`` of their best
+    validation models (:func:`agents.ensemble.save_ensemble`). ``metrics.json`` holds the validation of each, in
+    that order (``"model"`` names the zip), with the members' records of the models it holds (their last and their
+    best); its ``wall_s`` is the slowest member's plus the ensemble's own step, since the members run at once.
     """
     budget = spec.steps if spec.steps is not None else config.n_timesteps
     out = spec.out
