@@ -97,7 +97,7 @@ def _chosen_at(run: Path, model: str) -> str:
         return ""
     documents = json.loads(metrics.read_text())
     if documents and "members" in documents[-1] and all("timesteps" in m for m in documents[-1]["members"]):
-        # An imitation ensemble's one record: its best model is the ensemble of its members' best.
+        # An imitation ensemble's last record is its best model's, the ensemble of its members' best models.
         steps = " and ".join(f"{int(m['timesteps']):,}" for m in documents[-1]["members"])
         return f"; the shipped model is the ensemble of each member's best validation checkpoint, at {steps} steps"
     records = [r for r in documents if {"success_rate", "collision_rate", "timesteps"} <= set(r)]
