@@ -826,6 +826,11 @@ def _run_document(spec: ImitationSpec, path: Path, entry: dict[str, Any], budget
 COMPARED_KEYS = ("algo", "env_id", "seed", "steps", "eval_episodes", "hyperparams")
 
 
+def _budget_spent(state: dict[str, Any], budget: int, algo: str) -> bool:
+    """Whether a run with checkpoint ``state`` has no round left to collect: its budget is spent, or it is BC's."""
+    return bool(state["steps"] >= budget or (algo == "bc" and state["rounds"] > 0))
+
+
 def train_imitation(spec: ImitationSpec, progress: bool = True) -> dict[str, Any]:
     """Run (or resume) BC or DAgger to its budget; the final and best validation records.
 
@@ -877,7 +882,7 @@ def train_learner(spec: ImitationSpec, path: Path, entry: dict[str, Any], progre
         fitted = state["rounds"] > 0
         model = PPO.load(checkpoint / "model.zip", env=env, device="cpu") if fitted else _new_model(env, config, spec.seed)
         # A finished run (a rerun of its command, or a finished ensemble member's) needs its learner, not its data.
-        finished = not state.get("collected", False) and (state["steps"] >= budget or (spec.algo == "bc" and state["rounds"] > 0))
+        finished = not state.get("collected", False) and _budget_spent(state, budget, spec.algo)
         dataset = Dataset() if finished else Dataset.load(checkpoint / "dataset.npz", state["pairs"])
         metrics = json.loads((out / "metrics.json").read_text())[: state["rounds"]] if fitted else []
         for _ in range(state["seeds_drawn"]):
@@ -905,7 +910,7 @@ def train_learner(spec: ImitationSpec, path: Path, entry: dict[str, Any], progre
         while True:
             first = state["rounds"] == 0
             if not state.get("collected", False):
-                if state["steps"] >= budget or (not first and spec.algo == "bc"):
+                if _budget_spent(state, budget, spec.algo):
                     break
                 # BC's one round is the whole budget (--steps included); DAgger's first is its demonstrations.
                 demo = config.demo_timesteps if spec.algo == "dagger" else budget

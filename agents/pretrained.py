@@ -232,10 +232,11 @@ def _first_action(test: dict[str, Any]) -> str:
 def _budget(config: dict[str, Any], run: Path) -> str:
     hyper = config.get("hyperparams", {})
     members = int(hyper.get("ensemble", 1))
-    seeds = ", ".join(str(seed) for seed in member_seeds(int(config["seed"]), members))
+    member_list = member_seeds(int(config["seed"]), members)
+    seeds = ", ".join(str(seed) for seed in member_list)
     if config.get("steps") is not None and members > 1:
         budget = f"an ensemble of {members} learners (seeds {seeds}) trained side by side, {config['steps']:,} env steps each"
-        reached = [_steps_done(run / MEMBERS_DIR / f"seed_{seed}") for seed in member_seeds(int(config["seed"]), members)]
+        reached = [_steps_done(run / MEMBERS_DIR / f"seed_{seed}") for seed in member_list]
         if any(steps is None or steps < config["steps"] for steps in reached):
             budget += f" (stopped at {' and '.join('0' if steps is None else f'{steps:,}' for steps in reached)})"
         return budget
